@@ -11,9 +11,12 @@ Base side, at each base epoch t_b, for every satellite i with a broadcast epheme
                  the base pseudorange, after the same "correct Pseudoranges" step as the aircraft:
                  broadcast SV clock and the seed's atmosphere models A = iono + tropo)
     c b_base   = the base clock, common to all delta_i: initialised with their mean, then carried
-                 by the mean change of delta over the satellites common to consecutive epochs, so a
-                 satellite rising or setting does not step the corrections (the common-mode term
-                 left in them is absorbed by the rover's clock state)
+                 by the MEDIAN change of delta over the satellites common to consecutive epochs, so a
+                 satellite rising or setting does not step the corrections, and neither does one
+                 satellite's own step (a constellation clock step or a new, bad broadcast orbit:
+                 with the mean it would leak 1/n of itself into every other correction as a
+                 common-mode jump); the common-mode term left in them is absorbed by the rover's
+                 clock state
     D_i        = delta_i - c b_base                              (the correction sent to the rover)
 
 Rover side, at a rover epoch t_r, with the latest base epoch t_b <= t_r (its age t_r - t_b):
@@ -27,6 +30,13 @@ corrections are older than ``max_age_s`` (10-30 s, coast guard DGPS practice), o
 satellites have one, the epoch goes out standalone: PR + c dt_sv - A(rover) with the broadcast
 coefficients (AID-HUI) -- mode "standalone", and the change is reported (``mode_changed``).
 Satellites whose ephemeris has not been received over the air are never used.
+
+Receiver time tags: a receiver's measurement time is its own clock's (u-blox RXM-RAWX rcvTow),
+so with a clock offset b the satellites must be placed at t_tag - b (RTKLIB's transmit time
+t_tag - PR/c does this implicitly).  ``_sat_states`` estimates b from the epoch itself (median of
+PR + c dt_sv - range over c) and, when |b| > ``RX_CLOCK_RETAG_S``, evaluates the orbits again at
+t_tag - b: an unannounced 1 ms clock jump would otherwise misplace every satellite by ~4 m along
+its orbit (range errors up to |range rate| x 1 ms ~ 0.8 m, different per satellite).
 """
 
 from __future__ import annotations
@@ -45,6 +55,8 @@ from nav_computer.estimators.hatch import L1_WAVELENGTH_M
 from nav_computer.types import GnssEpoch, SatObservation
 
 # (t_gps_s, lat, lon, alt, az (n,), el (n,), iono coefficients or None) -> (iono_m (n,), tropo_m (n,))
+RX_CLOCK_RETAG_S = 1e-6  # above this receiver clock offset the orbits are evaluated at t - b
+
 AtmosphereFn = Callable[[float, float, float, float, np.ndarray, np.ndarray, IonoUtc | None],
                         tuple[np.ndarray, np.ndarray]]
 
@@ -124,6 +136,7 @@ class DgpsStats:
     sats_below_mask: int = 0
     ephemerides: int = 0
     max_age_used_s: float = 0.0
+    epochs_retagged: int = 0  # receiver clock offset > RX_CLOCK_RETAG_S: orbits at t_tag - b
     age_hist: dict = field(default_factory=dict)
 
 
@@ -194,15 +207,15 @@ class DgpsCorrector:
         obs.sort(key=lambda s: s.prn)
         prns = [s.prn for s in obs]
         es = self._eph_set(prns)
-        ss = sat_states_for_receiver(es, t_s, self.base_pos_ecef_m)
         pr = np.array([s.pr_m for s in obs])
+        ss = self._sat_states(es, t_s, self.base_pos_ecef_m, pr)
         model, _ = self._models(t_s, self.base_pos_ecef_m, ss.pos_ecef_m, self.iono)
         delta = pr + C_MPS * ss.clock_s - model - ss.range_m  # the seed's DELTAS
         raw = {p: float(d) for p, d in zip(prns, delta)}
         prev = self.corrections
         common = [p for p in prns if prev is not None and p in prev.raw_delta_m]
         if common:  # carry the base clock by the common-mode change (no step at set changes)
-            step = float(np.mean([raw[p] - prev.raw_delta_m[p] for p in common]))
+            step = float(np.median([raw[p] - prev.raw_delta_m[p] for p in common]))
             clock = prev.base_clock_m + step
         else:
             clock = float(np.mean(delta))
@@ -215,6 +228,17 @@ class DgpsCorrector:
             iono=self.iono,
         )
         return self.corrections
+
+    def _sat_states(self, es: EphemerisSet, t_tag_s: float, rx: np.ndarray, pr_m: np.ndarray):
+        """Satellite states for a receiver whose time tag ``t_tag_s`` is on its own clock: the
+        clock offset b (median of PR + c dt_sv - range, over c) moves the reception time to
+        t_tag - b when |b| > RX_CLOCK_RETAG_S (module docstring)."""
+        ss = sat_states_for_receiver(es, t_tag_s, rx)
+        b_s = float(np.median(pr_m + C_MPS * ss.clock_s - ss.range_m)) / C_MPS
+        if abs(b_s) > RX_CLOCK_RETAG_S:
+            self.stats.epochs_retagged += 1
+            ss = sat_states_for_receiver(es, t_tag_s - b_s, rx)
+        return ss
 
     def correction_age_s(self, t_s: float) -> float | None:
         return None if self.corrections is None else t_s - self.corrections.t_s
@@ -246,9 +270,9 @@ class DgpsCorrector:
         prns = [m.sv_id for m in have_eph]
         es = self._eph_set(prns)
         rx = np.asarray(approx_pos_ecef_m, dtype=float)
-        ss = sat_states_for_receiver(es, t_s, rx)
-        model, el = self._models(t_s, rx, ss.pos_ecef_m, corr.iono if fresh else self.iono)
         pr_raw = np.array([m.pr_m for m in have_eph])
+        ss = self._sat_states(es, t_s, rx, pr_raw)
+        model, el = self._models(t_s, rx, ss.pos_ecef_m, corr.iono if fresh else self.iono)
         pr = pr_raw + C_MPS * ss.clock_s - model
         sig_rx = np.array([pr_sigma_from_std_idx(m.pr_std_idx) for m in have_eph])
         if fresh:

@@ -7,6 +7,20 @@ residual fault detection and exclusion, satellite exclusion bookkeeping, coastin
   freedom when all pseudoranges are consistent; above the (1 - P_fa) quantile, the satellite with
   the largest normalised residual (w-test, Baarda) is excluded and the test repeated.  Detection
   needs n >= 5, exclusion n >= 6 (``raim_min_sats``).
+  At most ``max_exclusions`` satellites per epoch (1: the single-fault hypothesis of baseline
+  RAIM); when the test still fails after them the fault is "detected, not isolated" and nothing is
+  excluded (a burst of multipath on every satellite must not empty the sky).
+- GNSS-vs-INS consistency (``position_consistency``): the snapshot weighted least-squares fix
+  linearised at the prior, dx = (G'WG)^-1 G'W r (position + clock), against the prior's own
+  uncertainty: C = P_prior + (G'WG)^-1.  The clock part significant alone = a receiver clock jump
+  (common-mode innovation: reset the clock state); the position part beyond chi-square(3) with
+  ranges that are self-consistent = GNSS and INS disagree (a position jump, a spoofer switching
+  off, wrong corrections): the epoch is not fused and, if it lasts, the state is reset to GNSS
+  (PX4 EKF2's GPS fusion timeout -> reset).  Solution separation (Brown & McBurney 1988) tells a
+  single bad satellite from a position disagreement: removing one satellite makes it pass.
+- Stuck data (``StuckDetector``): every pseudorange bit-identical to the previous epoch while the
+  time tag advances is impossible for live tracking (the ranges change by the range rate); the
+  epoch is frozen data and is not fused.
 - Consistency: the mean normalised innovation squared (NIS) over a window should be ~1; when it is
   larger the reported covariance is inflated by that ratio, so that the reported accuracy stays a
   bound on the error even when the noise model is optimistic.
@@ -50,8 +64,10 @@ def raim_fde(
     sigma_m: np.ndarray,
     p_false_alarm: float,
     min_sats_exclusion: int = 6,
+    max_exclusions: int = 1,
 ) -> RaimResult:
-    """Residual-based FDE on one epoch, linearised at the prior (g = [-e, 1] rows)."""
+    """Residual-based FDE on one epoch, linearised at the prior (g = [-e, 1] rows).  Exclusions
+    beyond ``max_exclusions`` are not made: the result is then "not passed", nothing excluded."""
     idx = list(range(g.shape[0]))
     excluded: list[int] = []
     stat, thr = 0.0, 0.0
@@ -69,8 +85,9 @@ def raim_fde(
         thr = chi2_threshold(n - 4, p_false_alarm)
         if stat <= thr:
             return RaimResult(True, stat, thr, tuple(excluded), True)
-        if n < min_sats_exclusion:
-            return RaimResult(True, stat, thr, tuple(excluded), False)
+        if n < min_sats_exclusion or len(excluded) >= max_exclusions:
+            # detected, not isolated (or not isolable): exclude nothing on this evidence
+            return RaimResult(True, stat, thr, (), False)
         # w-test: residual over its own standard deviation (diag of the residual covariance)
         q_res = np.diag(1.0 / w) - gi @ ninv @ gi.T
         wt = np.abs(res) / np.sqrt(np.maximum(np.diag(q_res), 1e-12))
@@ -138,8 +155,8 @@ class ConsistencyMonitor:
 
     def inconsistent(self) -> bool:
         n = sum(c for _, c in self._epochs)
-        if n < 10:
-            return False
+        if n < 10 or len(self._epochs) < max(2, (self._epochs.maxlen or 2) // 2):
+            return False  # half a window at least (not the start-up transient)
         return self.mean_nis() > chi2_threshold(n, 0.01) / n
 
 
@@ -155,3 +172,81 @@ class CoastMonitor:
 
     def coasting(self, t_s: float) -> bool:
         return self.last_fused_t_s is not None and t_s - self.last_fused_t_s > self.coast_after_s
+
+
+@dataclass(frozen=True)
+class PositionConsistency:
+    """The snapshot fix at the prior against the prior (module docstring)."""
+
+    dx: np.ndarray  # (4,) WLS correction to [position ENU, clock] at the prior, m
+    fix_cov: np.ndarray  # (4, 4) (G'WG)^-1, scaled by the a-posteriori variance factor (>= 1)
+    clock_test: float  # dclk^2 / C_cc
+    pos_test: float  # dp' C_pp^-1 dp (chi-square, 3 dof, when consistent)
+    pos_threshold: float
+    variance_factor: float  # post-fit WSSR / (n - 4) (1 when n == 4)
+
+    @property
+    def pos_consistent(self) -> bool:
+        return self.pos_test <= self.pos_threshold
+
+
+def position_consistency(g: np.ndarray, prefit_m: np.ndarray, sigma_m: np.ndarray,
+                         prior_cov4: np.ndarray, p_false_alarm: float) -> PositionConsistency | None:
+    """``g`` = [-e, 1] rows at the prior, ``prefit_m`` = z - h(prior), ``prior_cov4`` the prior's
+    (position, clock) covariance.  None with fewer than 4 satellites."""
+    n = g.shape[0]
+    if n < 4:
+        return None
+    w = 1.0 / sigma_m**2
+    try:
+        ninv = np.linalg.inv(g.T @ (g * w[:, None]))
+    except np.linalg.LinAlgError:
+        return None
+    dx = ninv @ (g.T @ (w * prefit_m))
+    res = prefit_m - g @ dx
+    vf = max(1.0, float(np.sum(w * res * res)) / (n - 4)) if n > 4 else 1.0
+    # ranges noisier than modelled (multipath on all) widen C by the variance factor, so that
+    # they are not taken for a position or clock disagreement; self-consistent ranges give vf ~ 1
+    c = prior_cov4 + ninv * vf
+    try:
+        pos_test = float(dx[:3] @ np.linalg.solve(c[:3, :3], dx[:3]))
+    except np.linalg.LinAlgError:
+        pos_test = 0.0
+    return PositionConsistency(dx, ninv * vf, float(dx[3] ** 2 / c[3, 3]), pos_test,
+                               chi2_threshold(3, p_false_alarm), vf)
+
+
+def solution_separation(g: np.ndarray, prefit_m: np.ndarray, sigma_m: np.ndarray,
+                        prior_cov4: np.ndarray, p_false_alarm: float) -> int | None:
+    """The one satellite whose removal makes the position test pass while every other removal
+    still fails (a single bad satellite); None when that is not so (n - 1 >= 4 needed)."""
+    n = g.shape[0]
+    if n < 5:
+        return None
+    ok = []
+    for i in range(n):
+        keep = [k for k in range(n) if k != i]
+        pc = position_consistency(g[keep], prefit_m[keep], sigma_m[keep], prior_cov4, p_false_alarm)
+        if pc is not None and pc.pos_consistent:
+            ok.append(i)
+    return ok[0] if len(ok) == 1 else None
+
+
+class StuckDetector:
+    """Frozen GNSS data: every pseudorange of the epoch bit-identical to the previous epoch's
+    (same satellites, >= 4) while the time tag advanced."""
+
+    def __init__(self) -> None:
+        self._last: tuple[float, dict[int, float]] | None = None
+        self.stuck = False
+        self.epochs_stuck = 0
+
+    def offer(self, t_s: float, pr_by_prn: dict[int, float]) -> bool:
+        last = self._last
+        self._last = (t_s, dict(pr_by_prn))
+        frozen = (last is not None and t_s > last[0] and len(pr_by_prn) >= 4
+                  and pr_by_prn == last[1])
+        self.stuck = frozen
+        if frozen:
+            self.epochs_stuck += 1
+        return frozen

@@ -37,6 +37,11 @@ class EstimatorConfig:
     raim_p_false_alarm: float = 1e-4  # per epoch, chi-square threshold of the residual test
     exclusion_hold_s: float = 30.0  # an excluded satellite stays out this long, then probation
     consistency_window: int = 20  # epochs averaged by the NIS consistency monitor
+    raim_max_exclusions: int = 1  # per epoch (single-fault hypothesis); more = detected, not isolated
+    clock_jump_min_m: float = 1.0  # a significant common-mode innovation above this = clock jump
+    gnss_reset_after_s: float = 5.0  # GNSS/INS position disagreement this long -> reset to GNSS
+    # (PX4 EKF2: GPS fusion timeout, then reset to GPS; the spoofer's weak point, by design)
+    flag_hold_s: float = 3.0  # one-off events (clock reset, reset to GNSS) stay flagged this long
     # --- IMU grade (EKF process noise; complementary reported accuracy) -----------------------
     accel_noise_mps2_rthz: float = 1.0e-3  # velocity random walk [m/s/sqrt(s)]
     gyro_noise_radps_rthz: float = 3.0e-5  # angle random walk [rad/sqrt(s)] (~0.1 deg/sqrt(h))

@@ -33,6 +33,9 @@ from nav_computer.ins.quaternion import (
 from nav_computer.types import GnssEpoch, ImuSample, InnovationRecord, NavSolution
 
 
+_B4 = [0, 1, 2, CLK]  # position (ENU) and clock: the snapshot fix's states
+
+
 def _floats3(v) -> list[float]:
     """A 3-vector as Python floats (``ndarray.tolist`` is one call, indexing is three)."""
     return v.tolist() if type(v) is np.ndarray else [float(v[0]), float(v[1]), float(v[2])]
@@ -106,27 +109,46 @@ class EkfEstimator:
         c = np.array(self.ins.dcm())
         pos = np.array(self.ins.pos_enu_m)
         ant = pos + c @ self.lever_body_m
+        # epoch integrity at the prior (gnss_control docstring): clock jump, RAIM, GNSS vs INS
+        jump = ctl.clock_jump(t, sats, ant, self._prefit(ant, sats), self.p[np.ix_(_B4, _B4)])
+        if jump is not None:
+            self._reset_clock(float(jump.dx[3]), float(jump.fix_cov[3, 3]))
         sats = ctl.raim(t, sats, ant, self.clock_m)
-        rng, _ = ranges_los(ant, sats.pos_enu_m)
-        residual = sats.pr_m - rng - self.clock_m  # z - h(x_nominal)
+        sats, residual, pc, fuse = ctl.check_position(t, sats, ant, self._prefit(ant, sats),
+                                                      self.p[np.ix_(_B4, _B4)])
+        if not fuse and pc is not None and ctl.reset_due(t):
+            self._reset_to_gnss(pc)
+            ctl.note_gnss_reset(t)
+            ctl.coast.fused(t)
+            self._sats_used = tuple(sats.prns)
+            return [InnovationRecord(t, f"pr:G{prn:02d}", float(sats.pr_m[i]),
+                                     float(sats.sigma_m[i] ** 2), float(residual[i]), 0.0, 0.0,
+                                     False, False) for i, prn in enumerate(sats.prns)]
+        # RAIM detected but could not isolate (noise on many satellites): de-weight the epoch by
+        # its a-posteriori variance factor (the ranges are that much noisier than modelled)
+        raim = ctl.last_raim
+        r_scale = pc.variance_factor if (pc is not None and raim is not None and not raim.passed) else 1.0
         dx = np.zeros(N)
         p = self.p
         records: list[InnovationRecord] = []
         used: list[int] = []
+        rejected: list[int] = []
         nis_sum = 0.0
         for i, prn in enumerate(sats.prns):
             h = pseudorange_jacobian(pos, c, self.lever_body_m, sats.pos_enu_m[i])
-            r = float(sats.sigma_m[i] ** 2)
+            r = float(sats.sigma_m[i] ** 2) * r_scale
             p, dx, nu, s, ratio, fused = scalar_update(p, dx, h, float(residual[i]), r,
-                                                       self.cfg.gate_sigma)
+                                                       self.cfg.gate_sigma, fuse=fuse)
             if fused:
                 used.append(prn)
                 ctl.exclusions.note_fused(prn)
                 nis_sum += nu * nu / s
-            else:
-                ctl.exclusions.note_rejected(prn, t)
+            elif fuse:
+                rejected.append(prn)
             records.append(InnovationRecord(t, f"pr:G{prn:02d}", float(sats.pr_m[i]), r, nu, s,
                                             ratio, fused, not fused))
+        if len(rejected) == 1:  # single-fault hypothesis: only a lone rejection blames its satellite
+            ctl.exclusions.note_rejected(rejected[0], t)
         self.p = p
         if len(used) >= 1:
             self._inject(dx)
@@ -134,6 +156,34 @@ class EkfEstimator:
             ctl.consistency.add_epoch(nis_sum, len(used))
         self._sats_used = tuple(used)
         return records
+
+    def _prefit(self, ant: np.ndarray, sats) -> np.ndarray:
+        """z - h(x_nominal) of every satellite (pseudorange minus range minus clock)."""
+        rng, _ = ranges_los(ant, sats.pos_enu_m)
+        return sats.pr_m - rng - self.clock_m
+
+    def _reset_clock(self, jump_m: float, fix_var_m2: float) -> None:
+        """A receiver clock jump: the clock state moves by the snapshot fix's clock part, its
+        covariance restarts at twice the fix's clock variance (the epoch is fused next with the
+        same data) and uncorrelated with the rest (PX4 EKF2's state-reset habit)."""
+        self.clock_m += jump_m
+        self.p[CLK, :] = 0.0
+        self.p[:, CLK] = 0.0
+        self.p[CLK, CLK] = 2.0 * fix_var_m2
+
+    def _reset_to_gnss(self, pc) -> None:
+        """GNSS and INS disagreed for gnss_reset_after_s: position and clock to the snapshot fix
+        (its covariance, scaled by the a-posteriori variance factor), velocity uncertainty back to
+        the initial one so that the next epochs re-estimate it (PX4 EKF2's reset to GPS)."""
+        e, n, u = self.ins.pos_enu_m
+        self.ins.pos_enu_m = (e + float(pc.dx[0]), n + float(pc.dx[1]), u + float(pc.dx[2]))
+        self.clock_m += float(pc.dx[3])
+        p = self.p
+        for idx in (_B4, list(range(V_.start, V_.stop))):
+            p[idx, :] = 0.0
+            p[:, idx] = 0.0
+        p[np.ix_(_B4, _B4)] = pc.fix_cov
+        p[V_, V_] = np.eye(3) * self.cfg.init_vel_sigma_mps**2
 
     def _inject(self, dx: np.ndarray) -> None:
         """Error-state reset (reset Jacobian ~ I for small dtheta)."""

@@ -1,6 +1,20 @@
 """GNSS control shared by the estimators (PX4 EKF2's per-sensor control: start / continue / stop):
 initialisation from two snapshot fixes, satellite exclusion, RAIM FDE, coasting and the flags
-each NavSolution carries."""
+each NavSolution carries.
+
+Epoch integrity at the prior (``assess``, used by the EKF; see ``checks`` for the tests):
+
+1. receiver clock jump: the snapshot fix's clock part significant (> gate sigma, > clock_jump_min_m)
+   -> the estimator resets its clock state to it (flag ``clock_reset`` for flag_hold_s);
+   a u-blox steering its clock by whole milliseconds moves every pseudorange by 300 km alike,
+   which must never exclude a satellite;
+2. RAIM residual FDE (one exclusion per epoch);
+3. position consistency: snapshot fix vs prior; failing with self-consistent ranges -> solution
+   separation names one bad satellite (excluded) or the epoch is ``gnss_inconsistent``: not
+   fused, no satellite blamed; after gnss_reset_after_s of that, reset to the GNSS fix
+   (flag ``gnss_reset`` for flag_hold_s).  A fault on many satellites at once (multipath burst)
+   is gated per satellite and blames none: a gate rejection counts toward a satellite's
+   exclusion only when it is the only one of its epoch (single-fault hypothesis)."""
 
 from __future__ import annotations
 
@@ -12,8 +26,11 @@ from nav_computer.estimators.checks import (
     CoastMonitor,
     ConsistencyMonitor,
     ExclusionList,
+    PositionConsistency,
     RaimResult,
+    position_consistency,
     raim_fde,
+    solution_separation,
 )
 from nav_computer.estimators.config import EstimatorConfig
 from nav_computer.estimators.geometry import (
@@ -68,6 +85,14 @@ class GnssControl:
         self.last_raim: RaimResult | None = None
         self.last_epoch_t_s: float | None = None
         self.epoch_interval_s: float = 1.0
+        # epoch integrity (module docstring): counters, and when each event was last seen
+        self.clock_resets = 0
+        self.gnss_resets = 0
+        self.inconsistent_epochs = 0
+        self.last_clock_reset_t_s: float | None = None
+        self.last_gnss_reset_t_s: float | None = None
+        self.inconsistent_since_t_s: float | None = None
+        self.last_clock_jump_m = 0.0
 
     def set_config(self, cfg: EstimatorConfig) -> None:
         """New settings; the monitors keep their history (exclusions, NIS window, coasting)."""
@@ -94,11 +119,71 @@ class GnssControl:
             return sats
         rng, los = ranges_los(ant_enu_m, sats.pos_enu_m)
         res = raim_fde(design_matrix(los), sats.pr_m - rng - clock_m, sats.sigma_m,
-                       self.cfg.raim_p_false_alarm, self.cfg.raim_min_sats)
+                       self.cfg.raim_p_false_alarm, self.cfg.raim_min_sats,
+                       self.cfg.raim_max_exclusions)
         self.last_raim = res
         for i in res.excluded:
             self.exclusions.exclude(sats.prns[i], t_s)
         return sats.take([i for i in range(len(sats.prns)) if i not in res.excluded])
+
+    # ---------------------------------------------------------------- epoch integrity (EKF)
+    def clock_jump(self, t_s: float, sats: EpochSats, ant_enu_m: np.ndarray, prefit_m: np.ndarray,
+                   prior_cov4: np.ndarray) -> PositionConsistency | None:
+        """Step 1: the snapshot fix's clock part; returned when it is a jump to reset to."""
+        if len(sats.prns) < 4:
+            return None
+        _, los = ranges_los(ant_enu_m, sats.pos_enu_m)
+        pc = position_consistency(design_matrix(los), prefit_m, sats.sigma_m, prior_cov4,
+                                  self.cfg.raim_p_false_alarm)
+        if pc is None:
+            return None
+        dclk = float(pc.dx[3])
+        if pc.clock_test > self.cfg.gate_sigma**2 and abs(dclk) > self.cfg.clock_jump_min_m:
+            self.clock_resets += 1
+            self.last_clock_reset_t_s = t_s
+            self.last_clock_jump_m = dclk
+            return pc
+        return None
+
+    def check_position(self, t_s: float, sats: EpochSats, ant_enu_m: np.ndarray,
+                       prefit_m: np.ndarray, prior_cov4: np.ndarray
+                       ) -> tuple[EpochSats, np.ndarray, PositionConsistency | None, bool]:
+        """Step 3: (sats, prefit, the consistency, fuse?) -- a single bad satellite named by
+        solution separation is excluded and dropped; a disagreement of the whole epoch is not
+        fused, and ``reset_due`` tells when to reset to GNSS."""
+        if len(sats.prns) < 4:
+            return sats, prefit_m, None, True
+        _, los = ranges_los(ant_enu_m, sats.pos_enu_m)
+        g = design_matrix(los)
+        p_fa = self.cfg.raim_p_false_alarm
+        pc = position_consistency(g, prefit_m, sats.sigma_m, prior_cov4, p_fa)
+        if pc is None or pc.pos_consistent:
+            self.inconsistent_since_t_s = None
+            return sats, prefit_m, pc, True
+        bad = solution_separation(g, prefit_m, sats.sigma_m, prior_cov4, p_fa)
+        if bad is not None and len(sats.prns) - 1 >= max(4, self.cfg.min_sats):
+            self.exclusions.exclude(sats.prns[bad], t_s)
+            keep = [i for i in range(len(sats.prns)) if i != bad]
+            self.inconsistent_since_t_s = None
+            sats, prefit_m = sats.take(keep), prefit_m[keep]
+            return sats, prefit_m, position_consistency(g[keep], prefit_m, sats.sigma_m,
+                                                        prior_cov4, p_fa), True
+        self.inconsistent_epochs += 1
+        if self.inconsistent_since_t_s is None:
+            self.inconsistent_since_t_s = t_s
+        return sats, prefit_m, pc, False
+
+    def reset_due(self, t_s: float) -> bool:
+        since = self.inconsistent_since_t_s
+        return since is not None and t_s - since >= self.cfg.gnss_reset_after_s - 1e-6
+
+    def note_gnss_reset(self, t_s: float) -> None:
+        self.gnss_resets += 1
+        self.last_gnss_reset_t_s = t_s
+        self.inconsistent_since_t_s = None
+
+    def _recent(self, t_event: float | None, t_s: float) -> bool:
+        return t_event is not None and 0.0 <= t_s - t_event < self.cfg.flag_hold_s
 
     def flags(self, t_s: float, initialised: bool) -> set[str]:
         f: set[str] = set()
@@ -116,6 +201,12 @@ class GnssControl:
             f.add("raim_fault_unresolved")
         if self.consistency.inconsistent():
             f.add("inconsistent")
+        if self.inconsistent_since_t_s is not None:
+            f.add("gnss_inconsistent")
+        if self._recent(self.last_clock_reset_t_s, t_s):
+            f.add("clock_reset")
+        if self._recent(self.last_gnss_reset_t_s, t_s):
+            f.add("gnss_reset")
         if not self.cfg.use_accelerometers:
             f.add("no_accelerometers")
         return f
