@@ -21,6 +21,7 @@ ms), so in fast mode the messages go out faster than wall time:
 | LOCAL_POSITION_NED | ``local_rate_hz`` (10) | NED relative to the scenario origin |
 | LOCAL_POSITION_NED_COV | ``local_rate_hz`` (10) | the same, MAV_ESTIMATOR_TYPE_GPS_INS, with the horizon solution's position / velocity covariance rotated to NED (upper triangle of the 9x9; the acceleration rows, not estimated, NaN) |
 | ESTIMATOR_STATUS | ``status_rate_hz`` (5) | flags, test ratios, horizontal / vertical accuracy |
+| VIBRATION | ``vibration_rate_hz`` (2) | per-axis accelerometer vibration metric (m/s^2, high-passed sigma, ``imu_checks``), clipping_0 = accel saturated samples; NAMED_VALUE_FLOAT ``GYRO_VIBE`` = the largest gyro axis metric (rad/s) |
 | STATUSTEXT | on every mode change | DGPS lost / regained, coasting / regained, satellite excluded / readmitted |
 | PARAM_VALUE | on request | PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET |
 
@@ -78,6 +79,7 @@ SENSORS = (
     | mav2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
     | mav2.MAV_SYS_STATUS_SENSOR_GPS
     | mav2.MAV_SYS_STATUS_AHRS
+    | mav2.MAV_SYS_STATUS_SENSOR_3D_MAG  # the IMU's heading reference
 )
 
 
@@ -172,6 +174,12 @@ class NavStatus:
     imu_lost: bool = False  # no IMU sample for > imu_lost_after_s (sim)
     gnss_lost: bool = False  # no rover epoch for > 1.5 epoch intervals
     dgps_stale: bool = False  # corrections older than dgps_max_age_s (after some were received)
+    mag_healthy: bool | None = None  # heading reference (MAV_SYS_STATUS_SENSOR_3D_MAG)
+    # vibration metrics (nav_computer.estimators.imu_checks: high-passed per-axis sigma)
+    vibration_accel_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vibration_gyro_radps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vibration_high: bool = False
+    accel_clipping: int = 0  # samples with the accelerometer saturated
 
 
 @dataclass(frozen=True)
@@ -206,7 +214,7 @@ def estimator_flags(st: NavStatus) -> int:
     or its status is bad (the solution then coasts on the last sample)."""
     flags = 0
     imu_ok = st.imu_healthy and not st.imu_lost
-    if st.ahrs_healthy and imu_ok:
+    if st.ahrs_healthy and imu_ok and st.gyro_healthy is not False:
         flags |= (mav2.ESTIMATOR_ATTITUDE | mav2.ESTIMATOR_VELOCITY_HORIZ
                   | mav2.ESTIMATOR_VELOCITY_VERT | mav2.ESTIMATOR_POS_HORIZ_REL
                   | mav2.ESTIMATOR_PRED_POS_HORIZ_REL)
@@ -302,7 +310,8 @@ class MavlinkOut:
                  pos_rate_hz: float = 50.0, local_rate_hz: float = 10.0,
                  status_rate_hz: float = 5.0, start_gps_s: float = 0.0,
                  leap_s: int = DEFAULT_LEAP_S, signing_key: bytes | None = None,
-                 on_command: Callable[[object], int] | None = None):
+                 on_command: Callable[[object], int] | None = None,
+                 vibration_rate_hz: float = 2.0):
         from archytas.mavlink_security import CommandAuthenticator, signing_timestamp
 
         self.endpoints = [UdpEndpoint(s) for s in endpoints]
@@ -332,9 +341,9 @@ class MavlinkOut:
         self.start_gps_s = float(start_gps_s)  # sim time 0 in GPS seconds
         self.leap_s = int(leap_s)  # GPS - UTC [s]; the node updates it from RXM-RAWX
         self._slots: dict[str, int | None] = {"hb": None, "sys": None, "pos": None, "local": None,
-                                              "est": None}
+                                              "est": None, "vib": None}
         self._rates = {"hb": 1.0, "pos": pos_rate_hz, "local": local_rate_hz,
-                       "est": status_rate_hz}
+                       "est": status_rate_hz, "vib": vibration_rate_hz}
         self._next_due_s = -math.inf  # nothing is due before this sim time (tick's fast exit)
         self.counts: dict[str, int] = {}
         self.rx_counts: dict[str, int] = {}
@@ -405,7 +414,22 @@ class MavlinkOut:
             if st is None:
                 st = status() if callable(status) else status
             self._estimator_status(sim_t_s, o, st)
+        due, slot = _due(sim_t_s, self._slots["vib"], self._rates["vib"])
+        if due:
+            self._slots["vib"] = slot
+            if st is None:
+                st = status() if callable(status) else status
+            self._vibration(sim_t_s, st)
         self._update_next_due()
+
+    def _vibration(self, sim_t_s: float, st: NavStatus) -> None:
+        va = st.vibration_accel_mps2
+        self._send(self.mav.vibration_encode(
+            _clamp_int(sim_t_s * 1e6, 0, 2**63 - 1), float(va[0]), float(va[1]), float(va[2]),
+            _clamp_int(st.accel_clipping, 0, UINT32_MAX), 0, 0))
+        self._send(self.mav.named_value_float_encode(
+            _clamp_int(sim_t_s * 1000.0, 0, UINT32_MAX), b"GYRO_VIBE",
+            float(max(st.vibration_gyro_radps))))
 
     def _system_time(self, sim_t_s: float, ms: int) -> None:
         unix_s = self.start_gps_s + sim_t_s - self.leap_s + GPS_UNIX_OFFSET_S
@@ -431,8 +455,10 @@ class MavlinkOut:
             health |= mav2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
         if st.gps_healthy and not st.gnss_lost:
             health |= mav2.MAV_SYS_STATUS_SENSOR_GPS
-        if st.ahrs_healthy and imu_ok:
+        if st.ahrs_healthy and imu_ok and st.gyro_healthy is not False:
             health |= mav2.MAV_SYS_STATUS_AHRS
+        if st.mag_healthy is None or st.mag_healthy:
+            health |= mav2.MAV_SYS_STATUS_SENSOR_3D_MAG
         self._send(self.mav.sys_status_encode(
             SENSORS, SENSORS, health, 0, 65535, -1, -1,
             _clamp_int(st.drop_rate * 10000.0, 0, 10000), _clamp_int(st.comm_errors, 0, 65535),

@@ -59,6 +59,7 @@ from nav_computer.drivers.can_imu import CanImuDriver
 from nav_computer.drivers.rtcm import RtcmDriver
 from nav_computer.drivers.ubx import UbxDriver
 from nav_computer.estimators import EstimatorConfig, HatchBank, make_estimator
+from nav_computer.estimators.imu_checks import ImuChecks
 from nav_computer.horizon import FusionHorizon, OutputPredictor, time_key_us
 from nav_computer.mavlink_out import GpsRaw, MavlinkOut, NavStatus
 from nav_computer.output import NavOutputFiles, TangentPlane
@@ -70,11 +71,27 @@ SEVERITY_WARNING = 4
 SEVERITY_NOTICE = 5
 SEVERITY_INFO = 6
 IMU_LOST_AFTER_S = 0.2  # no CAN sample for this long (sim) = IMU lost (issue 7)
+GAP_PIECE_S = 0.01  # an IMU gap is propagated in pieces of at most this (issue 7)
+BIAS_WATCH_RATIO = 0.3  # test ratio (nu^2 / (gate^2 S)): 0.3 = 2.7 sigma at a 5-sigma gate
+BIAS_WATCH_EPOCHS = 2
+BIAS_WATCH_HOLD_S = 5.0
+BIAS_WATCH_INFLATE = (0.3, 5.0e-3)  # added bias 1-sigma: m/s^2, rad/s
 CLOCK_LAG_ALLOW_S = 0.0  # (was 0.15) the clock is used only when no CAN frame is pending; < lockstep window 0.5 - 0.2 - ack period 0.1, else bus-off stalls; the bench clock without IMU samples may lead the CAN frames by this
 GNSS_LOST_EPOCHS = 1.5  # no rover epoch for this many epoch intervals = GNSS lost
 # standalone pseudorange 1-sigma beyond receiver noise, by era (SA on in 1994: 5 m Gauss-Markov
 # plus ephemeris/clock; SA off today: broadcast orbit and clock ~1.5 m) -- public facts
 STANDALONE_SIGMA_BY_PROFILE = {"thesis-1994": 6.0, "modern": 1.5}
+# estimator integrity flags (nav_computer.estimators.gnss_control) -> STATUSTEXT (on, off, severity)
+_INTEGRITY_TEXTS = {
+    "clock_reset": ("GNSS clock jump: clock state reset", "", SEVERITY_NOTICE),
+    "gnss_inconsistent": ("GNSS/INS inconsistent: GNSS not fused", "GNSS/INS consistent again",
+                          SEVERITY_WARNING),
+    "gnss_reset": ("GNSS/INS disagree: position reset to GNSS", "", SEVERITY_WARNING),
+    "inconsistent": ("navigation inconsistent: NIS high", "navigation consistent again",
+                     SEVERITY_WARNING),
+    "spoof_suspected": ("GNSS spoofing suspected: INS disagrees", "GNSS spoofing alarm cleared",
+                        SEVERITY_WARNING),
+}
 
 
 def default_params(sc: Scenario) -> tuple[NavParams, EstimatorConfig]:
@@ -174,12 +191,24 @@ class NavComputer:
                                        "imu_status_bad": False}
         self._clock_gps_s: float | None = None  # the bench clock: newest of IMU / lockstep time
         self.fault_commands: Counter[str] = Counter()
+        # IMU plausibility checks (issue 7, estimators/imu_checks.py): judged on the newest
+        # sample, applied at the fusion horizon (held values, spikes replaced, gaps spanned)
+        self.imu_checks = ImuChecks(scenario.imu.rate_hz)
+        self._imu_span = {"raw_prev": None, "hold_since": {"accel": None, "gyro": None}, "gaps": 0,
+                          "gap_max_s": 0.0}
 
     # ------------------------------------------------------------------ wires in
     def on_can(self, msg) -> ImuSample | None:
         s = self.imu_drv.feed(msg)
         if s is not None:
             self.on_imu(s)
+        elif self.horizon.newest_imu_s is not None:
+            # a frame that completed no sample (another node's id, a babbler, a broken frame)
+            # still carries the bench time: the IMU watchdog's clock when only such frames
+            # arrive (a babbling node starving the IMU); deterministic, in the CAN log
+            ts = getattr(msg, "timestamp", None)
+            if ts is not None and math.isfinite(ts) and ts > self.horizon.newest_imu_s + self.imu_lost_after_s:
+                self.on_clock(float(ts))
         return s
 
     def on_ubx(self, chunk: bytes) -> None:
@@ -220,7 +249,13 @@ class NavComputer:
             return
         self.predictor.on_newest_imu(s)
         self._clock_gps_s = s.t_s if self._clock_gps_s is None else max(self._clock_gps_s, s.t_s)
+        evs = self.imu_checks.on_newest(self.imu_drv.last_wire, s)
+        for e in evs:
+            self._event(e.t_s, f"imu:{e.key}:{'on' if e.on else 'off'}", e.text,
+                        SEVERITY_WARNING if e.on else SEVERITY_NOTICE)
         self._check_wires(s.t_s, s)
+        if evs and self.mav is not None:
+            self.mav.send_status_now(self.status)
         mav = self.mav
         if mav is not None:
             # output first (predicted from the last anchor), then the fusion at the horizon: a
@@ -255,13 +290,30 @@ class NavComputer:
                 self.dgps.on_iono(m)
 
     def _predict(self, s: ImuSample) -> None:
+        # plausibility at the horizon: held sensors, single-sample spikes (the next sample is
+        # buffered, so the spike test needs no extra delay)
+        span = self._imu_span
+        nxt = self.horizon.peek("imu")
+        raw = s
+        s, un_a, un_g = self.imu_checks.at_horizon(s, span["raw_prev"],
+                                                   nxt.payload if nxt is not None else None)
+        span["raw_prev"] = raw
+        hs = span["hold_since"]
+        hs["accel"] = (hs["accel"] if hs["accel"] is not None else s.t_s - s.dt_s) if un_a else None
+        hs["gyro"] = (hs["gyro"] if hs["gyro"] is not None else s.t_s - s.dt_s) if un_g else None
         if self._last_pred_t is not None:
             dt = s.t_s - self._last_pred_t
             if abs(dt - s.dt_s) > 1e-9:
                 s = replace(s, dt_s=dt)
-        self.estimator.predict(s)
+            if self._last_imu is not None and s.t_s - self._last_imu.t_s > 1.5 * self.imu_drv.nominal_dt_s:
+                span["gaps"] += 1
+                span["gap_max_s"] = max(span["gap_max_s"], s.t_s - self._last_imu.t_s)
+            self._step_to(s, s.t_s)
+        else:
+            self.estimator.predict(s)
         self._last_pred_t = s.t_s
         self._last_imu = s
+        self._bias_watch()
         self.fusion["imu_predicts"] += 1
         # the solution is read on the output grid only (1/output_rate_hz of sim time): CSV row,
         # output-predictor anchor, mode check -- solution() is not free for the EKF
@@ -281,6 +333,38 @@ class NavComputer:
         if slot % max(1, int(round(rate))) == 0:
             self.files.flush()  # once a sim second: a killed process loses at most that
 
+    def _bias_watch(self) -> None:
+        """Part of ``_predict``: after each fused GNSS epoch, innovations consistently beyond
+        ``BIAS_WATCH_RATIO`` of the gate (BIAS_WATCH_EPOCHS epochs) mean the IMU error model is
+        contradicted (a bias or scale step the bias states were too sure to learn): raise the
+        bias uncertainty (PX4 EKF2 habit, ``ekf_predict.CovariancePredictor.inflate_biases``),
+        at most once per BIAS_WATCH_HOLD_S, STATUSTEXT."""
+        n = self.fusion["gnss_epochs_fused"]
+        bw = self._imu_span.setdefault("bias_watch", {"n": 0, "run": 0, "last_t": -1e18, "fused": 0})
+        if n == bw["n"]:
+            return
+        bw["n"] = n
+        est = self.estimator
+        if hasattr(est, "ba") and hasattr(est, "bg"):  # the bias estimates, once per epoch (report)
+            tr = self._imu_span.setdefault("bias_track", [])
+            if len(tr) < 4000:
+                tr.append([round(self._last_pred_t - self.start_gps_s, 3)]
+                          + [float(x) for x in est.ba] + [float(x) for x in est.bg])
+        fused = self.fusion["innovations_fused"]
+        none_fused = fused == bw["fused"]  # the epoch's innovations all refused
+        bw["fused"] = fused
+        bad = none_fused or self._last_test_ratio > BIAS_WATCH_RATIO
+        bw["run"] = bw["run"] + 1 if bad else 0
+        cov = getattr(self.estimator, "cov", None)
+        t = self._last_pred_t
+        if (bw["run"] >= BIAS_WATCH_EPOCHS and hasattr(cov, "inflate_biases")
+                and t - bw["last_t"] >= BIAS_WATCH_HOLD_S):
+            bw["last_t"] = t
+            bw["run"] = 0
+            cov.inflate_biases(*BIAS_WATCH_INFLATE)
+            self._event(t, "imu:bias_inconsistent", "IMU bias inconsistent: uncertainty raised",
+                        SEVERITY_WARNING)
+
     def _predict_to(self, t_s: float) -> None:
         """Bring the estimator to ``t_s`` when it falls between two IMU samples (split step)."""
         if self._last_pred_t is None or time_key_us(t_s) <= time_key_us(self._last_pred_t):
@@ -289,10 +373,55 @@ class NavComputer:
         src = nxt.payload if nxt is not None else self._last_imu
         if src is None:
             return
-        part = replace(src, t_s=t_s, dt_s=t_s - self._last_pred_t)
-        self.estimator.predict(part)
+        last = self._last_imu
+        if nxt is not None and last is not None:  # a sensor judged bad: its held value
+            chk = self.imu_checks
+            if chk.held_at("accel", src.t_s):
+                src = replace(src, accel_body_mps2=last.accel_body_mps2)
+            if chk.held_at("gyro", src.t_s):
+                src = replace(src, gyro_body_radps=last.gyro_body_radps)
+        self._step_to(src, t_s)
         self._last_pred_t = t_s
         self.fusion["imu_split_steps"] += 1
+
+    def _step_to(self, src: ImuSample, t_s: float) -> None:
+        """Predict from ``_last_pred_t`` to ``t_s`` on ``src``'s inputs.  Across a gap in the IMU
+        stream (longer than 1.5 sample intervals: lost samples, bus-off, a starved bus) the
+        state and covariance are propagated over the whole gap in pieces of at most
+        ``GAP_PIECE_S`` (rates interpolated linearly from the last sample before the gap to
+        ``src``), and the predictor is told the input is unmeasured so the covariance grows with
+        the gap (``ekf_predict.CovariancePredictor.unmeasured``); a held sensor (imu_checks)
+        likewise.  Without a gap: one step."""
+        t0 = self._last_pred_t
+        dt = t_s - t0
+        if dt <= 0.0:
+            return
+        cov = getattr(self.estimator, "cov", None)
+        um = getattr(cov, "unmeasured", None)
+        hs = self._imu_span["hold_since"]
+        prev = self._last_imu
+        gap_from = prev.t_s if prev is not None else t0
+        gap = src.t_s - gap_from > 1.5 * self.imu_drv.nominal_dt_s
+        if not gap:
+            if um is not None and (hs["accel"] is not None or hs["gyro"] is not None):
+                um(dt, t_s - hs["accel"] if hs["accel"] is not None else 0.0,
+                   t_s - hs["gyro"] if hs["gyro"] is not None else 0.0)
+            self.estimator.predict(replace(src, t_s=t_s, dt_s=dt))
+            return
+        n = max(1, int(math.ceil(dt / GAP_PIECE_S - 1e-9)))
+        span_s = src.t_s - gap_from
+        for i in range(1, n + 1):
+            tp = t0 + dt * i / n
+            h = dt / n
+            w = min(1.0, max(0.0, (tp - gap_from) / span_s)) if prev is not None else 1.0
+            a = src.accel_body_mps2 if prev is None else prev.accel_body_mps2 + w * (
+                src.accel_body_mps2 - prev.accel_body_mps2)
+            g = src.gyro_body_radps if prev is None else prev.gyro_body_radps + w * (
+                src.gyro_body_radps - prev.gyro_body_radps)
+            if um is not None:
+                age = tp - gap_from
+                um(h, age, age)
+            self.estimator.predict(replace(src, t_s=tp, dt_s=h, accel_body_mps2=a, gyro_body_radps=g))
 
     def _approx_position(self) -> np.ndarray:
         sol = self._last_sol
@@ -313,6 +442,24 @@ class NavComputer:
         self._predict_to(t_s)
         if self.mav is not None and rawx.leap_s:
             self.mav.leap_s = int(rawx.leap_s)
+        # frozen data (every pseudorange bit-identical while the tag advances): not fused,
+        # flagged, the mode coasts (checks.StuckDetector)
+        det = self.__dict__.get("_stuck_det")
+        if det is None:
+            from nav_computer.estimators.checks import StuckDetector
+
+            det = self.__dict__["_stuck_det"] = StuckDetector()
+        was = det.stuck
+        if det.offer(t_s, {m.sv_id: m.pr_m for m in rawx.meas if m.gnss_id == 0 and m.pr_valid}):
+            self.fusion["rover_epochs_stuck"] += 1
+            if not was:
+                self._event(t_s, "gnss_stuck:on", "GNSS stuck: frozen measurements, not fused",
+                            SEVERITY_WARNING)
+                if self._last_sol is not None:
+                    self._update_mode(self._last_sol)
+            return
+        if was:
+            self._event(t_s, "gnss_stuck:off", "GNSS measurements live again", SEVERITY_NOTICE)
         epoch = self.dgps.correct(rawx, self._last_pred_t, self._approx_position())
         self._hatch_slips(rawx)
         if epoch is None:
@@ -366,7 +513,9 @@ class NavComputer:
         # the clock (an ack on Zenoh) may overtake CAN frames still in the reader thread: the
         # IMU counts as lost only beyond CLOCK_LAG_ALLOW_S more (measured flapping without it)
         self._check_wires(gps_s, None, imu_lag_allow_s=CLOCK_LAG_ALLOW_S)
-        if self.mav is not None and self._wire["imu_lost"]:
+        newest = self.horizon.newest_imu_s
+        sparse = newest is not None and gps_s - newest > 1.5 * self.imu_drv.nominal_dt_s
+        if self.mav is not None and (self._wire["imu_lost"] or sparse):  # lost, slow or late IMU
             self.mav.tick(gps_s - self.start_gps_s, self.predictor.output, self.status)
             self.mav.poll()
 
@@ -446,6 +595,9 @@ class NavComputer:
             mode = "standalone"
         else:
             mode = self._mode if self._mode != "init" else "standalone"
+        det = self.__dict__.get("_stuck_det")
+        if det is not None and det.stuck and mode in ("dgps", "standalone"):
+            mode = "coasting"  # frozen GNSS data is not fused: the INS coasts
         if mode != self._mode:
             old, self._mode = self._mode, mode
             text = {
@@ -466,6 +618,21 @@ class NavComputer:
             self._event(sol.t_s, "sat_readmitted", f"satellite G{prn:02d} readmitted",
                         SEVERITY_NOTICE)
         self._excluded = ex
+        # estimator integrity flags (gnss_control): STATUSTEXT on each change
+        prev = self.__dict__.get("_integrity_flags", frozenset())
+        now = frozenset(x for x in f if x in _INTEGRITY_TEXTS)
+        if now != prev:
+            self.__dict__["_integrity_flags"] = now
+            for name in sorted(now ^ prev):
+                on, off, sev = _INTEGRITY_TEXTS[name]
+                if name in now:
+                    text = on
+                    if name == "clock_reset":
+                        jump = getattr(getattr(self.estimator, "control", None), "last_clock_jump_m", 0.0)
+                        text = f"GNSS clock jump {jump:.0f} m: clock state reset"
+                    self._event(sol.t_s, f"integrity:{name}:on", text, sev)
+                elif off:
+                    self._event(sol.t_s, f"integrity:{name}:off", off, SEVERITY_NOTICE)
 
     def status(self) -> NavStatus:
         rej = sum(v for k, v in self.imu_drv.decoder.rejected.items() if k != "counter_jump")
@@ -476,17 +643,25 @@ class NavComputer:
             np.all(np.isfinite(sol.pos_ecef_m)))
         last_imu = self.imu_drv.last_wire
         w = self._wire
+        chk = self.imu_checks
+        va, vg = chk.vibration_metrics()
         return NavStatus(
             mode=self._mode,
-            imu_healthy=last_imu is not None and last_imu.status_ok,
+            # the IMU as a unit (built-in test); each sensor's own health below
+            imu_healthy=last_imu is not None and not last_imu.bit_fail,
             gps_healthy=self._mode in ("dgps", "standalone") and not w["gnss_lost"],
             ahrs_healthy=ahrs,
             comm_errors=int(rej),
             drop_rate=(rej / frames) if frames else 0.0,
             pr_test_ratio_max=self._last_test_ratio,
             sat_excluded=bool(self._excluded),
-            accel_healthy=None if last_imu is None else bool(last_imu.accel_valid),
-            gyro_healthy=None if last_imu is None else bool(last_imu.gyro_valid),
+            accel_healthy=None if last_imu is None else bool(
+                last_imu.accel_valid and not last_imu.accel_saturated and not chk.bad("accel")),
+            gyro_healthy=None if last_imu is None else bool(
+                last_imu.gyro_valid and not last_imu.gyro_saturated and not chk.bad("gyro")),
+            mag_healthy=None if last_imu is None else bool(chk.heading_ok),
+            vibration_accel_mps2=va, vibration_gyro_radps=vg, vibration_high=chk.vibration_high,
+            accel_clipping=chk.saturation_count("accel"),
             imu_lost=w["imu_lost"],
             gnss_lost=w["gnss_lost"],
             dgps_stale=w["dgps_stale"],
@@ -596,6 +771,10 @@ class NavComputer:
             "wire_state": dict(self._wire),
             "mavlink_auth": self.mav.auth.stats() if self.mav else {},
             "fault_commands": dict(self.fault_commands),
+            "imu_checks": {**self.imu_checks.report(), "gaps_spanned": self._imu_span["gaps"],
+                           "gap_max_s": self._imu_span["gap_max_s"],
+                           "bias_track_t_ba_bg": self._imu_span.get("bias_track", []),
+                           "unmeasured_s": getattr(getattr(self.estimator, "cov", None), "unmeasured_s", None)},
         }
 
 
@@ -610,8 +789,11 @@ class LiveLoop:
     Used by ``main`` and by bench/bench_nav_latency.py (the same code path)."""
 
     def __init__(self, nc: NavComputer, bus, queue_max: int = QUEUE_MAX,
-                 gnss_sources: tuple[str, ...] = ()):
+                 gnss_sources: tuple[str, ...] = (), partition=None):
         self.nc = nc
+        # issue 7 partition of this node (archytas.faults.zenoh_link.PartitionGate): UBX / RTCM
+        # samples dropped while the bench clock is inside the fault; lockstep acks keep flowing
+        self.partition = partition
         # lockstep: the GNSS sources whose acks cap the horizon (rule 6 of nav_computer.horizon)
         self.gnss_sources = tuple(gnss_sources)
         self._through: dict[str, float] = {}
@@ -679,10 +861,17 @@ class LiveLoop:
             self.can_processed += 1
             self.last_can_wall = time.monotonic()
             return nc.on_can(payload)
-        if kind == "ubx":
-            nc.on_ubx(payload)
-        elif kind == "rtcm":
-            nc.on_rtcm(payload)
+        if kind in ("ubx", "rtcm"):
+            gate = self.partition
+            # a partition cuts the link at the bench's current time (the node's clock: newest
+            # IMU sample or lockstep time), not at the data's measurement time
+            if gate is not None and nc._clock_gps_s is not None and gate.blocked(
+                    nc._clock_gps_s - nc.start_gps_s):
+                self.dropped[f"partition_{kind}"] += 1
+            elif kind == "ubx":
+                nc.on_ubx(payload)
+            else:
+                nc.on_rtcm(payload)
         elif kind == "ack":
             node, sim_t = payload
             if node == "imu_can":
@@ -746,7 +935,11 @@ def main(ctx, args=None) -> int:
                      signing_key=key_from_env(), fault_sink=fault_sink, restart=restart)
     bus = open_can_bus()
     gnss_sources = ("gps_receiver", "reference_station") if ctx.lockstep else ()
-    loop = LiveLoop(nc, bus, gnss_sources=gnss_sources)
+    from archytas.faults import FaultBoard
+    from archytas.faults.zenoh_link import PartitionGate
+
+    board = FaultBoard(NODE, sc, session)  # the faults this node applies: zenoh partition
+    loop = LiveLoop(nc, bus, gnss_sources=gnss_sources, partition=PartitionGate(board))
     if gnss_sources:
         nc.horizon.through_s = -1.0  # nothing is released before the sources have said how far
 
@@ -776,30 +969,19 @@ def main(ctx, args=None) -> int:
     ] + [session.declare_subscriber(keys.ack_key(n), direct(on_ack))
          for n in gnss_sources + (("imu_can",) if ctx.lockstep else ())]
     loop.start()
+    # restarted by the launcher (process_kill): the client announces the resume ack it was given
+    # (the killed process's last ack on the bus + the window) instead of READY, so the bench,
+    # stalled on the dead process, goes on; frames sent while it was dead are lost
     client = LockstepClient(session, NODE)
     start = nc.start_gps_s
     half_dt = 0.5 / sc.imu.rate_hz
-    ack_file = Path(ctx.run_dir) / "logs" / f"{NODE}.ack"
-    acked = [-1.0]
-    if restart and ctx.lockstep:
-        try:  # how far the killed process had acknowledged (bench machinery, not nav state)
-            acked[0] = float(ack_file.read_text().strip() or -1.0)
-        except (OSError, ValueError):
-            pass
-    t_start_wall = time.monotonic()
-    last_resume_wall = [t_start_wall]
+    acked = [client.last_acked_s]
 
     def ack(sim_t: float, force: bool = False) -> None:
         if sim_t <= acked[0] and not force:
             return
         client.ack(sim_t, force=force)
-        if client._last == sim_t:  # noqa: SLF001 -- sent (not rate-limited away)
-            acked[0] = max(acked[0], sim_t)
-            if ctx.lockstep:
-                try:
-                    ack_file.write_text(f"{acked[0]:.6f}\n")
-                except OSError:
-                    pass
+        acked[0] = max(acked[0], client.last_acked_s)
 
     print(f"{NODE}: estimator {estimator}, MAVLink -> {', '.join(endpoints)}"
           f"{f', restart {restart}' if restart else ''}", flush=True)
@@ -810,12 +992,6 @@ def main(ctx, args=None) -> int:
                 ack(s.t_s - start)
             elif ctx.lockstep and nc._wire["imu_lost"] and loop.imu_clock_s > acked[0]:
                 ack(loop.imu_clock_s)  # CAN silent: every frame up to the IMU's ack was lost
-            elif (ctx.lockstep and restart and nc.horizon.newest_imu_s is None and acked[0] >= 0
-                  and time.monotonic() - last_resume_wall[0] > 1.0):
-                # restarted: the bench stalled at the killed process's last ack; release the
-                # next window (the frames sent while this process was dead are lost)
-                last_resume_wall[0] = time.monotonic()
-                ack(acked[0] + 0.5, force=True)
             if client.done.is_set():
                 newest = nc.horizon.newest_imu_s
                 final = client.final_time_s
@@ -834,8 +1010,11 @@ def main(ctx, args=None) -> int:
             ack(newest - start, force=True)
         rep = nc.report()
         rep["queue_dropped"] = dict(loop.dropped)
+        rep["partition_dropped"] = loop.partition.dropped
+        rep["node_faults"] = board.report()
         ctx.write_report(rep)
         nc.close()
+        board.close()
         for sub in subs:
             sub.undeclare()
         client.close()

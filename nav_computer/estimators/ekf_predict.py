@@ -10,6 +10,17 @@ dbg(12:15) clock bias (15, m) clock drift (16, m/s).  Continuous error dynamics:
     dba' = w_ba,  dbg' = w_bg,  clk' = drift + w_c,  drift' = w_d      (seed eq. 2.26)
 Discrete: Phi = I + F T + (F T)^2 / 2, Qd = G Qc G' T plus the position/velocity and clock
 cross terms of the integrated white noise.
+
+Unmeasured input (issue 7): when the IMU input of an interval is not a measurement -- a gap in
+the CAN stream spanned by holding the last sample, or a sensor the plausibility checks
+(``imu_checks``) replaced by its last good value -- the specific force / angular rate error of
+the held value is not the sensor's white noise but the vehicle's motion since the hold began.
+``unmeasured(dt, accel_hold_s, gyro_hold_s)`` models it as extra white noise whose density grows
+with the hold age tau: q_a = UNMEASURED_ACCEL_SIGMA_MPS2^2 tau, q_g = UNMEASURED_GYRO_SIGMA_RADPS^2
+tau, so over a hold of T the velocity variance grows by sigma_a^2 T^2 / 2 and the attitude
+variance by sigma_g^2 T^2 / 2 (a constant input error of sigma would give sigma^2 T^2: same order).
+Sigmas: the approach's turbulence and manoeuvres (specific force within ~1 m/s^2 and rates within
+~0.03 rad/s of a value held for a second or two, from the recorded tactical-grade run).
 """
 
 from __future__ import annotations
@@ -20,6 +31,8 @@ from archytas.frames import C_MPS
 from nav_computer.estimators.config import EstimatorConfig
 
 N = 17
+UNMEASURED_ACCEL_SIGMA_MPS2 = 1.0
+UNMEASURED_GYRO_SIGMA_RADPS = 0.03
 P_, V_, TH, BA, BG, CLK, DRF = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15), 15, 16
 
 
@@ -35,6 +48,11 @@ class CovariancePredictor:
         self._wie_skew = skew(wie_enu)
         self._acc_dt = 0.0
         self._f_sum = [0.0, 0.0, 0.0]
+        self._extra_va = 0.0  # unmeasured input accumulated this period: velocity variance
+        self._extra_vg = 0.0  # attitude variance
+        self.unmeasured_s = 0.0  # total time propagated on an unmeasured input (report)
+        self._bias_infl = (0.0, 0.0)
+        self.bias_inflations = 0
         self.set_config(cfg)
 
     def set_config(self, cfg: EstimatorConfig) -> None:
@@ -80,6 +98,24 @@ class CovariancePredictor:
         fs[2] += f_enu[2] * dt_s
         return self._acc_dt >= self.period_s - 1e-9
 
+    def inflate_biases(self, accel_sigma_mps2: float, gyro_sigma_radps: float) -> None:
+        """Add (sigma)^2 to the accelerometer / gyro bias variances at the next step (PX4 EKF2's
+        answer to a bias the innovations contradict: raise the bias uncertainty so the filter
+        can learn it; the nav computer calls it on consistently large innovations)."""
+        self._bias_infl = (self._bias_infl[0] + accel_sigma_mps2**2,
+                           self._bias_infl[1] + gyro_sigma_radps**2)
+        self.bias_inflations += 1
+
+    def unmeasured(self, dt_s: float, accel_hold_s: float = 0.0, gyro_hold_s: float = 0.0) -> None:
+        """Mark the next ``dt_s`` of accumulated time as propagated on a held input (module
+        docstring): ``accel_hold_s`` / ``gyro_hold_s`` = age of the hold at the end of the
+        interval (0 = that sensor measured)."""
+        if dt_s <= 0.0 or (accel_hold_s <= 0.0 and gyro_hold_s <= 0.0):
+            return
+        self._extra_va += UNMEASURED_ACCEL_SIGMA_MPS2**2 * accel_hold_s * dt_s
+        self._extra_vg += UNMEASURED_GYRO_SIGMA_RADPS**2 * gyro_hold_s * dt_s
+        self.unmeasured_s += dt_s
+
     @property
     def pending_s(self) -> float:
         return self._acc_dt
@@ -102,5 +138,20 @@ class CovariancePredictor:
         phi = self._eye + ft + 0.5 * (ft @ ft)
         q1, q2, q3 = self._q123
         qd = t * q1 + (t * t) * q2 + (t * t * t) * q3
+        va, vg = self._extra_va, self._extra_vg
+        if va > 0.0 or vg > 0.0:  # the held input's error, as white noise over the period
+            self._extra_va = self._extra_vg = 0.0
+            for k in range(3):
+                qd[3 + k, 3 + k] += va
+                qd[k, k] += va * t * t / 3.0
+                qd[k, 3 + k] += va * t / 2.0
+                qd[3 + k, k] += va * t / 2.0
+                qd[6 + k, 6 + k] += vg
+        ia, ig = self._bias_infl
+        if ia > 0.0 or ig > 0.0:
+            self._bias_infl = (0.0, 0.0)
+            for k in range(3):
+                qd[9 + k, 9 + k] += ia
+                qd[12 + k, 12 + k] += ig
         p = phi @ p @ phi.T + qd
         return 0.5 * (p + p.T)
