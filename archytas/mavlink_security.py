@@ -16,6 +16,19 @@ COMMAND_INT (the commands: parameter sets, fault injection, other commands) are 
 with a valid signature; everything else (the GCS HEARTBEAT, requests to read) may be unsigned.
 pymavlink itself drops a command that fails this (``allow_unsigned_callback`` refuses it), and
 ``check`` refuses it again for connections built without ``install``.
+
+pymavlink 2.4.50's ``check_signature`` records a stream's timestamp BEFORE it verifies the
+signature: one forged frame carrying the GCS's (link, system, component) and a timestamp near
+2^48 makes every later genuine command a "replay" (an unauthenticated lock-out), and forged
+frames with distinct stream keys grow ``stream_timestamps`` without bound.  ``harden(mav)``
+replaces the method on that parser by one that verifies first and keeps at most
+``MAX_STREAMS`` streams; ``CommandAuthenticator`` / ``SignedLink`` harden the parsers they set
+up, and ``allow_unsigned`` hardens (and clears the poisoned streams of) any parser it is called
+from that was set up by hand.
+
+The GCS side (``SignedLink``): sign what it sends, and require a valid signature on EVERY
+message it receives (telemetry included: a spoofed position is as bad as a spoofed command);
+the others are dropped and counted ``unsigned:<MSG>`` / ``bad_signature:<MSG>``.
 """
 
 from __future__ import annotations
@@ -23,6 +36,7 @@ from __future__ import annotations
 import hashlib
 import os
 import string
+import sys
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -52,6 +66,48 @@ def mavlink2_connection(device: str, source_system: int, source_component: int, 
     conn.mav.robust_parsing = True
     conn.WIRE_PROTOCOL_VERSION = "2.0"
     return conn
+
+
+MAX_STREAMS = 256  # signed streams (link, system, component) a parser remembers
+
+
+def _verified_check_signature(self: Any, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+    """pymavlink's ``MAVLink.check_signature`` (MAVLink 2 signing: SHA-256(key + frame)[:6],
+    48-bit timestamp in 10 us units, per-stream monotonic; a new stream at most 60 s behind our
+    clock), with the signature verified BEFORE the stream's timestamp is recorded."""
+    if self.signing.secret_key is None:
+        return False
+    timestamp_buf = msgbuf[-12:-6]
+    link_id = msgbuf[-13]
+    tlow, thigh = self.mav_sign_unpacker.unpack(timestamp_buf)
+    timestamp = tlow + (thigh << 32)
+    h = hashlib.sha256()
+    h.update(self.signing.secret_key)
+    h.update(msgbuf[:-6])
+    if h.digest()[:6] != bytes(msgbuf[-6:]):
+        return False
+    streams = self.signing.stream_timestamps
+    key = (link_id, srcSystem, srcComponent)
+    last = streams.get(key)
+    if last is not None:
+        if timestamp <= last:
+            return False  # a replay (or an old frame)
+    elif timestamp + 6000 * 1000 < self.signing.timestamp:
+        return False  # a new stream more than a minute behind our clock
+    if last is None and len(streams) >= MAX_STREAMS:
+        del streams[min(streams, key=streams.get)]  # forget the stalest stream
+    streams[key] = timestamp
+    self.signing.timestamp = max(self.signing.timestamp, timestamp)
+    return True
+
+
+def harden(mav: Any) -> Any:
+    """Give one pymavlink ``MAVLink`` parser the verify-first signature check (module doc)."""
+    if getattr(mav, "_archytas_hardened", False):
+        return mav
+    mav.check_signature = _verified_check_signature.__get__(mav)
+    mav._archytas_hardened = True
+    return mav
 
 
 def passphrase_to_key(passphrase: str) -> bytes:
@@ -107,6 +163,9 @@ class CommandAuthenticator:
         self.accepted: Counter[str] = Counter()
         self.parse_errors = 0
         self.messages = 0
+        self.not_commands = 0
+        self.internal_errors = 0
+        self.last_error = ""
         self._badsig_seen: dict[int, int] = {}
         self._mav = mavlink2.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
         self._mav.robust_parsing = True
@@ -121,6 +180,7 @@ class CommandAuthenticator:
         mav.signing.link_id = self.link_id
         mav.signing.timestamp = max(mav.signing.timestamp, signing_timestamp())
         mav.signing.allow_unsigned_callback = self.allow_unsigned
+        harden(mav)
 
     def install(self, conn: Any) -> None:
         """Sign what ``conn`` (a mavutil connection) sends and refuse unsigned commands it receives."""
@@ -128,10 +188,17 @@ class CommandAuthenticator:
             return
         conn.setup_signing(self.key, sign_outgoing=True, allow_unsigned_callback=self.allow_unsigned,
                            initial_timestamp=signing_timestamp(), link_id=self.link_id)
+        harden(conn.mav)
 
     def allow_unsigned(self, mav: Any, msg_id: int) -> bool:
         """pymavlink's ``allow_unsigned_callback``: called for an unsigned or wrongly signed
-        message; True lets it through (unsigned non-commands), False drops it (counted)."""
+        message; True lets it through (unsigned non-commands), False drops it (counted).
+        A parser set up by hand (not through ``install``) is hardened here, the first time
+        anything fails its check, and its stream table is cleared: a forged frame that just
+        went through pymavlink's record-before-verify cannot lock the GCS out."""
+        if not getattr(mav, "_archytas_hardened", False):
+            harden(mav)
+            mav.signing.stream_timestamps.clear()
         bad = mav.signing.badsig_count
         wrong = bad > self._badsig_seen.get(id(mav), 0)
         self._badsig_seen[id(mav)] = bad
@@ -157,23 +224,36 @@ class CommandAuthenticator:
         return Decision(False, "unsigned")
 
     def feed(self, data: bytes) -> list[Any]:
-        """Parse raw bytes; return the commands accepted (others counted).  Never raises."""
+        """Parse raw bytes; return the commands accepted (others counted).  Never raises.
+
+        Books (balanced for a ``feed``-only authenticator): ``messages`` = ``parse_errors``
+        (pymavlink's BAD_DATA: prefix, length, CRC) + ``refusals()`` + accepted +
+        ``not_commands``.  A message pymavlink refused through ``allow_unsigned`` comes back as
+        BAD_DATA "Invalid signature" and is counted once, as the refusal.  ``internal_errors``
+        counts exceptions (a bug in the parser; ``last_error`` says which)."""
         out = []
         try:
             msgs = self._mav.parse_buffer(bytes(data)) or []
-        except Exception:  # noqa: BLE001 - policy: never raise, count
-            self.parse_errors += 1
+        except Exception as exc:  # noqa: BLE001 - policy: never raise, count
+            self.internal_errors += 1
+            self.last_error = f"{type(exc).__name__}: {exc}"
+            self._mav.buf, self._mav.buf_index = bytearray(), 0  # drop what choked the parser
             return out
         for m in msgs:
             self.messages += 1
             if m.get_type() == "BAD_DATA":
+                if "signature" in str(getattr(m, "reason", "")):
+                    continue  # refused by allow_unsigned (counted there)
                 self.parse_errors += 1
                 continue
             try:
-                if m.get_type() in COMMAND_TYPES and self.check(m).accept:
+                if m.get_type() not in COMMAND_TYPES:
+                    self.not_commands += 1
+                elif self.check(m).accept:
                     out.append(m)
-            except Exception:  # noqa: BLE001
-                self.parse_errors += 1
+            except Exception as exc:  # noqa: BLE001
+                self.internal_errors += 1
+                self.last_error = f"{type(exc).__name__}: {exc}"
         return out
 
     def refusals(self) -> int:
@@ -182,4 +262,48 @@ class CommandAuthenticator:
     def stats(self) -> dict[str, Any]:
         return {"signing": self.require_signing, "accepted": dict(self.accepted),
                 "refused": dict(self.refused), "refused_total": self.refusals(),
-                "parse_errors": self.parse_errors}
+                "parse_errors": self.parse_errors, "internal_errors": self.internal_errors}
+
+
+def _msg_name(mav: Any, msg_id: int) -> str:
+    """The message name in ``mav``'s own dialect (mavutil's may be ardupilotmega)."""
+    dialect = sys.modules.get(type(mav).__module__)
+    cls = getattr(dialect, "mavlink_map", mavlink2.mavlink_map).get(msg_id)
+    return getattr(cls, "msgname", None) or str(msg_id)
+
+
+class SignedLink:
+    """The GCS end of a signed link (``ground_station``, ``archytas fault mavlink --send``):
+    ``install(conn)`` signs what ``conn`` sends (MAVLink 2, ``sign_outgoing``) and drops every
+    received message without a valid signature, counted by reason and type."""
+
+    def __init__(self, key: bytes, link_id: int = 0) -> None:
+        if len(key) != 32:
+            raise ValueError("MAVLink signing key must be 32 bytes")
+        self.key = key
+        self.link_id = link_id
+        self.refused: Counter[str] = Counter()
+        self._badsig_seen: dict[int, int] = {}
+
+    def install(self, conn: Any) -> None:
+        conn.setup_signing(self.key, sign_outgoing=True, allow_unsigned_callback=self.allow_unsigned,
+                           initial_timestamp=signing_timestamp(), link_id=self.link_id)
+        harden(conn.mav)
+
+    def allow_unsigned(self, mav: Any, msg_id: int) -> bool:
+        bad = mav.signing.badsig_count
+        wrong = bad > self._badsig_seen.get(id(mav), 0)
+        self._badsig_seen[id(mav)] = bad
+        name = _msg_name(mav, msg_id)
+        self.refused[f"{'bad_signature' if wrong else 'unsigned'}:{name}"] += 1
+        return False
+
+    def refusals(self) -> int:
+        return sum(self.refused.values())
+
+    def stats(self) -> dict[str, Any]:
+        by_reason: Counter[str] = Counter()
+        for k, v in self.refused.items():
+            by_reason[k.split(":", 1)[0]] += v
+        return {"signing": True, "refused": dict(self.refused), "refused_total": self.refusals(),
+                "unsigned": by_reason["unsigned"], "bad_signature": by_reason["bad_signature"]}

@@ -53,6 +53,10 @@ frame it does not use is counted by reason in ``.rejected`` (a ``collections.Cou
   not increase (its frames)
 - ``incomplete``: frames of a sample abandoned because a newer sample began before all seven
   frames of it arrived (its frames)
+- ``time_jump``: a complete sample more than 0.2 s (``TIME_JUMP_CONFIRM_S``) after the last one
+  that the next complete sample did not confirm (held until then; if confirmed both are
+  emitted, the second on the next ``feed`` -- ``flush()`` returns it at the end of a stream):
+  a corrupted time frame that passed the CRC must not put the sample clock in the future
 - ``counter_jump``: a discontinuity, counted once per event (not per frame): a sample whose counter
   is not the previous sample's + 1, or whose time step exceeds 1.5 sample intervals (a wrap of 16
   lost samples).  The sample itself is accepted; ``.lost_samples`` counts the samples missing
@@ -83,6 +87,7 @@ byte-identical).  See "fast codec compiled from the DBC" below.
 
 from __future__ import annotations
 
+import collections
 import functools
 import math
 import re
@@ -110,6 +115,7 @@ ID_STATUS = 0x176
 FRAME_IDS = (ID_TIME, ID_ACCEL_XY, ID_RATE_XY, ID_ACCEL_RATE_Z, ID_INCL, ID_HEADING, ID_STATUS)
 FRAMES_PER_SAMPLE = len(FRAME_IDS)
 COUNTER_MODULUS = 16
+TIME_JUMP_CONFIRM_S = 0.2  # a forward time jump beyond this needs the next sample to confirm it
 
 # wire resolution (LSB) of each quantity, as in the DBC
 ACCEL_LSB_MPS2 = 2e-5
@@ -574,6 +580,8 @@ class ImuCanDecoder:
         self._last_counter: int | None = None
         self._last_time_s: float | None = None
         self._last_rate_hz: int | None = None
+        self._jump: tuple[dict, int, float] | None = None  # a sample far ahead, awaiting confirmation
+        self._ready: collections.deque[ImuWireSample] = collections.deque()
 
     def _reference_decode(self, fid: int, x: int) -> tuple | None:
         values = self._msgs[fid].decode(x.to_bytes(8, "little"), decode_choices=False)
@@ -585,15 +593,20 @@ class ImuCanDecoder:
 
     @property
     def pending(self) -> int:
-        return len(self._group) + len(self._shadow)
+        return len(self._group) + len(self._shadow) + (FRAMES_PER_SAMPLE if self._jump else 0)
 
     def feed(self, msg: can.Message) -> ImuWireSample | None:
         self.frames_fed += 1
         try:
-            return self._feed(msg)
+            out = self._feed(msg)
         except Exception:  # noqa: BLE001 - the policy is "never raise"; count it instead
             self.rejected["decode_error"] += 1
-            return None
+            out = None
+        if self._ready:  # a confirmed time jump decoded two samples at once: one per call
+            if out is not None:
+                self._ready.append(out)
+            return self._ready.popleft()
+        return out
 
     def _feed(self, msg: can.Message) -> ImuWireSample | None:
         fid = msg.arbitration_id
@@ -675,7 +688,32 @@ class ImuCanDecoder:
         if self._last_time_s is not None and t_s <= self._last_time_s:
             self.rejected["out_of_order"] += FRAMES_PER_SAMPLE
             return None
+        return self._confirm_jump(g, counter, t_s)
+
+    def _confirm_jump(self, g: dict, counter: int, t_s: float) -> ImuWireSample | None:
+        """A sample more than ``TIME_JUMP_CONFIRM_S`` after the last one is held until the next
+        complete sample follows it by less than ``TIME_JUMP_CONFIRM_S``: then both are emitted
+        (the held one now, the other on the next ``feed``; nothing lost); otherwise the held one
+        is dropped as ``time_jump``.  Without this one CRC-valid corrupted time frame (CRC-8
+        lets 1 in 256 corrupted frames through) put the sample clock in the future and every
+        genuine sample after it was ``out_of_order`` (found by bench/bench_fuzz.py)."""
+        held, self._jump = self._jump, None
+        if held is not None:
+            if 0.0 < t_s - held[2] <= TIME_JUMP_CONFIRM_S:
+                first = self._emit(*held)
+                self._ready.append(self._emit(g, counter, t_s))
+                return first
+            self.rejected["time_jump"] += FRAMES_PER_SAMPLE
+        if self._last_time_s is not None and t_s - self._last_time_s > TIME_JUMP_CONFIRM_S:
+            self._jump = (g, counter, t_s)
+            return None
         return self._emit(g, counter, t_s)
+
+    def flush(self) -> list[ImuWireSample]:
+        """Samples decoded but not returned yet (a confirmed time jump's second sample)."""
+        out = list(self._ready)
+        self._ready.clear()
+        return out
 
     def _complete_shadow(self) -> ImuWireSample | None:
         sh, counter = self._shadow, self._shadow_counter

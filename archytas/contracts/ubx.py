@@ -269,6 +269,15 @@ def _length_ok(key: tuple[int, int], n: int) -> bool:
     return n == {NAV_PVT: 92, NAV_CLOCK: 20, AID_HUI: 72}[key]
 
 
+def _count_ok(key: tuple[int, int], payload: bytes) -> bool:
+    """RXM-RAWX numMeas (payload byte 11) and NAV-SAT numSvs (byte 5) must match the length."""
+    if key == RXM_RAWX:
+        return payload[11] == (len(payload) - 16) // 32
+    if key == NAV_SAT:
+        return payload[5] == (len(payload) - 8) // 12
+    return True
+
+
 class UbxDecoder:
     """``feed(frame)`` -> decoded message or None.  Never raises.  ``accepted`` counts good
     frames, ``rejected`` (Counter) bad ones by reason: garbage (no sync), truncated, bad_length
@@ -317,6 +326,9 @@ class UbxDecoder:
             return None
         if not _length_ok(key, length):
             self._reject("bad_length")
+            return None
+        if not _count_ok(key, data[6:-2]):  # pyubx2 raises on a count that disagrees (fuzzing)
+            self._reject("inconsistent")
             return None
         from pyubx2 import UBXReader  # lazily: pyubx2's import is not free
 

@@ -104,6 +104,10 @@ class FaultCommandTarget:
         assert self.dec.accepted + sum(self.dec.rejected.values()) == self.cases
         assert self.dec.rejected["decode_error"] == 0, self.dec.last_error  # every error is a FaultError
 
+    @property
+    def accepted(self) -> int:
+        return self.dec.accepted
+
     def rejects(self) -> Counter:
         return self.dec.rejected
 
@@ -224,21 +228,49 @@ def mavlink_corpus() -> list[bytes]:
 
 
 class MavlinkTarget:
+    """Each case (one datagram's bytes, parsed by one long-lived parser: a frame cut off at the
+    end of a case is completed by the next, as on the nav computer's link) is ``accepted`` if it
+    yielded a command with a valid signature, else rejected under the first reason that applies:
+    a signing refusal (``unsigned:<MSG>`` / ``bad_signature:<MSG>``), ``bad_data`` (pymavlink's
+    BAD_DATA: CRC, length, prefix), ``not_a_command`` (only other messages), ``incomplete``
+    (nothing complete yet: bytes held by the parser, or dropped while it resynchronises).
+    The authenticator's own message-level books must balance too."""
+
     def __init__(self):
         from archytas.mavlink_security import CommandAuthenticator, passphrase_to_key
 
         self.auth = CommandAuthenticator(passphrase_to_key("fuzz"))
         self.cases = 0
+        self.accepted = 0
+        self.rejected: Counter[str] = Counter()
 
     def __call__(self, data: bytes) -> None:
+        a = self.auth
         self.cases += 1
-        for m in self.auth.feed(data):
+        ref0, pe0, nc0 = Counter(a.refused), a.parse_errors, a.not_commands
+        out = a.feed(data)
+        for m in out:
             assert m.get_type() in ("COMMAND_LONG", "COMMAND_INT", "PARAM_SET") and m.get_signed()
+        if out:
+            self.accepted += 1
+        else:
+            new = Counter(a.refused)
+            new.subtract(ref0)
+            refused = sorted(k for k, v in new.items() if v > 0)
+            if refused:
+                self.rejected[refused[0]] += 1
+            elif a.parse_errors > pe0:
+                self.rejected["bad_data"] += 1
+            elif a.not_commands > nc0:
+                self.rejected["not_a_command"] += 1
+            else:
+                self.rejected["incomplete"] += 1
+        assert self.accepted + sum(self.rejected.values()) == self.cases
+        assert a.messages == a.parse_errors + a.refusals() + sum(a.accepted.values()) + a.not_commands, a.stats()
+        assert a.internal_errors == 0, a.last_error
 
     def rejects(self) -> Counter:
-        c = Counter(self.auth.refused)
-        c["parse_errors"] = self.auth.parse_errors
-        return c
+        return self.rejected
 
 
 # ------------------------------------------------------------------ wire decoders (others' codecs)
@@ -254,6 +286,11 @@ class FrameDecoderTarget:
         self.cases += 1
         self.dec.feed(data)
         assert self.dec.accepted + sum(self.dec.rejected.values()) == self.cases, (self.dec.rejected, self.cases)
+        assert self.dec.rejected["parse_error"] == 0, data.hex()  # the catch-all: a hidden crash
+
+    @property
+    def accepted(self) -> int:
+        return self.dec.accepted
 
     def rejects(self) -> Counter:
         return Counter(self.dec.rejected)
@@ -296,9 +333,13 @@ def imu_can_cases():
 
 
 class ImuCanTarget:
+    """Frames: ``frames_fed == accepted + pending + rejected`` (counter jumps are events, not
+    frames).  A tuple python-can refuses to build is not a frame (``not_frames``, not fed)."""
+
     def __init__(self, decoder_cls):
         self.dec = decoder_cls()
         self.cases = 0
+        self.not_frames = 0
 
     def __call__(self, case) -> None:
         import can
@@ -309,12 +350,24 @@ class ImuCanTarget:
             msg = can.Message(arbitration_id=fid, data=data, is_extended_id=ext, is_remote_frame=rtr,
                               dlc=dlc if rtr else len(data))
         except ValueError:  # python-can refuses the combination: not a frame on any bus
-            self.dec.frames_fed += 0
             self.cases -= 1
+            self.not_frames += 1
             return
         self.dec.feed(msg)
         d = self.dec
+        assert d.frames_fed == self.cases
         assert d.frames_fed == d.accepted + d.pending + sum(d.rejected.values()) - d.rejected["counter_jump"]
+        assert d.rejected["decode_error"] == 0, case  # the catch-all: a hidden crash
+
+    @property
+    def accepted(self) -> int:
+        return self.dec.accepted
+
+    @property
+    def pending(self) -> int:
+        return self.dec.pending
 
     def rejects(self) -> Counter:
-        return Counter(self.dec.rejected)
+        c = Counter(self.dec.rejected)
+        c.pop("counter_jump", None)  # an event count, not frames (the sample itself is accepted)
+        return c
