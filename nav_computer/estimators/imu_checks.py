@@ -268,6 +268,9 @@ class ImuChecks:
                 held = self._held[name]
                 un[name] = True
                 self.counts[f"{name}:held_samples"] += 1
+                if held is None and prev is not None:  # nothing good fused yet: the previous
+                    held = tuple(float(x) for x in (prev.accel_body_mps2 if name == "accel"
+                                                    else prev.gyro_body_radps))
                 if held is not None:
                     vals[name] = np.array(held, dtype=float)
                 continue

@@ -1,0 +1,323 @@
+"""Bench-level IMU-device and CAN-link fault catalogue (issue 7, docs/faults.md section 4).
+
+GIVEN the approach (tactical IMU, EKF, seed 7, fast mode) with the faults of
+``imu_catalogue_schedule`` (windows that do not overlap, a recovery time after each), in two
+bench runs (device faults on ``imu_can``; link faults on ``can_bus`` / the device's
+transmission), WHEN the bench runs, THEN for each fault: the nav computer does not crash (its
+report is written), MAVLink keeps its rates, the degraded state is flagged on MAVLink
+(STATUSTEXT, SYS_STATUS health bits, ESTIMATOR_STATUS flags) within the issue's time to alert
+(<= 1 s for the loss of a wire or a sensor), the position error stays inside the reported
+3 sigma (+ 1 m, the margin of test_bench_faults; bias steps: + BIAS_MARGIN_M, stated), the flag is
+cleared after the fault within the stated time to recover; where the right behaviour is
+"absorbed" no false alarm is raised.  Bounds from issue 7; the figures are printed (``-s``,
+``MEASURED ...``) for docs/faults.md.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tests.faults import imu_catalogue_schedule as S
+from tests.faults.test_bench_faults import Tlog, _errors, _record, _scenario, mav2, run
+
+pytestmark = pytest.mark.integration
+
+GYRO = mav2.MAV_SYS_STATUS_SENSOR_3D_GYRO
+ACCEL = mav2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+MAG = mav2.MAV_SYS_STATUS_SENSOR_3D_MAG
+AHRS = mav2.MAV_SYS_STATUS_AHRS
+ACCEL_ERROR = mav2.ESTIMATOR_ACCEL_ERROR
+ATTITUDE = mav2.ESTIMATOR_ATTITUDE
+MARGIN_M = 1.0  # test_bench_faults' margin on the 3-sigma bound
+BIAS_MARGIN_M = 10.0  # bias steps of 50 sigma of the tactical bias model: stated, measured ~8 m
+ALERT_S = 1.0  # issue 7: loss of a wire (and, here, of a sensor)
+RECOVER_S = 1.0
+IMU_TEXTS = ("IMU accel", "IMU gyro", "IMU heading", "IMU vibration", "IMU lost", "IMU bias")
+
+
+def _win(schedule, name):
+    for n, tgt, kind, t0, d, p, rec in schedule:
+        if n == name:
+            return t0, d, rec, p
+    raise KeyError(name)
+
+
+def _bench(tmp_path_factory, tag, schedule, duration_s):
+    tmp = tmp_path_factory.mktemp(f"bench-{tag}")
+    path = _scenario(tmp, f"imu-catalogue-{tag}", duration_s, S.faults(schedule))
+    run_dir = tmp / "run"
+    rep = run(str(path), run_dir, progress=False)
+    nav = json.loads((run_dir / "reports" / "nav_computer.json").read_text())
+    return run_dir, rep, nav, Tlog(run_dir / "telemetry.tlog")
+
+
+@pytest.fixture(scope="module")
+def device_run(tmp_path_factory):
+    return _bench(tmp_path_factory, "device", S.DEVICE, S.DEVICE_DURATION_S)
+
+
+@pytest.fixture(scope="module")
+def can_run(tmp_path_factory):
+    return _bench(tmp_path_factory, "can", S.CAN, S.CAN_DURATION_S)
+
+
+def _health(tl, bit, value: bool, after: float):
+    return tl.first("SYS_STATUS", lambda m: bool(m.onboard_control_sensors_health & bit) == value, after)
+
+
+def _texts_in(tl, t0, t1, needles=IMU_TEXTS):
+    return [(t, x) for t, x in tl.texts() if t0 <= t < t1 and any(n in x for n in needles)]
+
+
+def _bounded(run_dir, t0, t1, margin=MARGIN_M):
+    t, err, s3, _ = _errors(run_dir)
+    w = (t >= t0) & (t < t1)
+    assert w.any()
+    excess = float(np.max(err[w] - s3[w]))
+    assert excess <= margin, f"error beyond 3 sigma + {margin} m by {excess - margin:.2f} m"
+    return float(err[w].max()), excess
+
+
+def _rates_ok(tl, t0, t1, pos_hz=45.0):
+    assert tl.rate_hz("GLOBAL_POSITION_INT", t0, t1) >= pos_hz, tl.rate_hz("GLOBAL_POSITION_INT", t0, t1)
+    assert tl.rate_hz("ESTIMATOR_STATUS", t0, t1) >= 4.5
+    n_sys = len([1 for t, _ in tl.of("SYS_STATUS") if t0 <= t < t1])
+    assert n_sys >= 0.9 * (t1 - t0) - 1
+
+
+# ------------------------------------------------------------------------------ device faults
+
+def test_device_run_survives_and_mavlink_keeps_its_rates(device_run):
+    run_dir, _, nav, tl = device_run
+    assert nav["nav_rows"] > 0 and "imu_checks" in nav
+    for name, _, _, t0, d, _, rec in S.DEVICE:
+        _rates_ok(tl, t0, t0 + d + rec)
+    vib = [t for t, _ in tl.of("VIBRATION") if 5.0 <= t < 100.0]
+    assert len(vib) >= 1.8 * 95.0  # 2 Hz (sim time)
+
+
+@pytest.mark.parametrize("name,sensor,bit", [("off_heading", "heading", MAG), ("off_gyro", "gyro", GYRO),
+                                             ("off_accel", "accel", ACCEL)])
+def test_one_sensor_off_flagged_within_1s_others_healthy_and_cleared(device_run, name, sensor, bit):
+    """The sensor's valid bit cleared on the wire: STATUSTEXT "IMU <sensor> invalid", its
+    SYS_STATUS bit cleared (the other IMU bits stay); the value is not used (held last good
+    value, process noise for an unmeasured input), so the error stays bounded."""
+    run_dir, _, _, tl = device_run
+    t0, d, rec, _ = _win(S.DEVICE, name)
+    t_text = tl.first_text(f"IMU {sensor} invalid", t0)
+    t_bit = _health(tl, bit, False, t0)
+    assert t_text is not None and t_bit is not None, _texts_in(tl, t0, t0 + d + rec)
+    alert = max(t_text, t_bit) - t0
+    assert alert <= ALERT_S
+    others = [b for b in (GYRO, ACCEL, MAG) if b != bit]
+    sys_in = [m for t, m in tl.of("SYS_STATUS") if t0 + 0.1 <= t < t0 + d - 0.1]
+    assert sys_in and all(m.onboard_control_sensors_health & b for m in sys_in for b in others)
+    if sensor == "accel":
+        assert tl.first("ESTIMATOR_STATUS", lambda m: m.flags & ACCEL_ERROR, t0) - t0 <= ALERT_S
+    if sensor == "gyro":
+        assert tl.first("ESTIMATOR_STATUS", lambda m: not m.flags & ATTITUDE, t0) - t0 <= ALERT_S
+    end = t0 + d
+    t_ok = tl.first_text(f"IMU {sensor} invalid: ok", end)
+    t_bit2 = _health(tl, bit, True, end)
+    assert t_ok is not None and t_bit2 is not None
+    recover = max(t_ok, t_bit2) - end
+    assert recover <= RECOVER_S
+    max_err, _ = _bounded(run_dir, t0, end + rec)
+    _record(f"imu_can off sensor={sensor}", alert_s=round(alert, 2), recover_s=round(recover, 2),
+            max_h_err_m=round(max_err, 2))
+
+
+@pytest.mark.parametrize("name,sensor,reason,bit", [
+    ("garbage_gyro", "gyro", "implausible", GYRO),
+    ("stuck_accel", "accel", "stuck", ACCEL),
+    ("stuck_gyro_y", "gyro", "stuck", GYRO)])
+def test_plausibility_catches_valid_crc_sensor_faults(device_run, name, sensor, reason, bit):
+    """Garbage (uniform in-range values, valid CRC) and a stuck axis (one constant word) are
+    caught by imu_checks alone: STATUSTEXT "IMU <sensor> <reason>", health bit cleared within
+    1 s; the samples from the fault's onset on are replaced by the held last good value."""
+    run_dir, _, nav, tl = device_run
+    t0, d, rec, _ = _win(S.DEVICE, name)
+    t_text = tl.first_text(f"IMU {sensor} {reason}", t0)
+    t_bit = _health(tl, bit, False, t0)
+    assert t_text is not None and t_bit is not None, _texts_in(tl, t0, t0 + d + rec)
+    alert = max(t_text, t_bit) - t0
+    assert alert <= ALERT_S
+    end = t0 + d
+    t_ok = tl.first_text(f"IMU {sensor} {reason}: ok", end)
+    t_bit2 = _health(tl, bit, True, end)
+    assert t_ok is not None and t_bit2 is not None
+    recover = max(t_ok, t_bit2) - end
+    assert recover <= RECOVER_S
+    max_err, _ = _bounded(run_dir, t0, end + rec)
+    _record(f"imu_can {name}", alert_s=round(alert, 2), recover_s=round(recover, 2),
+            max_h_err_m=round(max_err, 2))
+
+
+@pytest.mark.parametrize("name,sensor", [("spikes_accel", "accel"), ("spikes_gyro", "gyro")])
+def test_spikes_rejected_counted_no_false_alarm(device_run, name, sensor):
+    """Single-sample spikes (Poisson, 1 Hz, 50 m/s^2 / 2 rad/s): replaced at the fusion
+    horizon by the mean of the neighbours and counted; no sensor alarm, error bounded.
+    Reference count: Poisson(rate x duration = 10): between 1 and 10 + 4 sqrt(10) per sensor
+    (both windows together in the report's counter)."""
+    run_dir, _, nav, tl = device_run
+    t0, d, rec, p = _win(S.DEVICE, name)
+    n = nav["imu_checks"]["counts"].get(f"{sensor}:spikes_rejected", 0)
+    assert 1 <= n <= 2 * (p["rate_hz"] * d + 4 * (p["rate_hz"] * d) ** 0.5)
+    assert _texts_in(tl, t0, t0 + d + rec, ("IMU accel", "IMU gyro")) == []
+    sys_in = [m for t, m in tl.of("SYS_STATUS") if t0 <= t < t0 + d]
+    assert all(m.onboard_control_sensors_health & (GYRO | ACCEL) == GYRO | ACCEL for m in sys_in)
+    max_err, _ = _bounded(run_dir, t0, t0 + d + rec)
+    _record(f"imu_can {name}", spikes_rejected=n, max_h_err_m=round(max_err, 2))
+
+
+def test_noise_increase_vibration_metric_flagged_and_cleared(device_run):
+    """White noise x10 on accel and gyro: the vibration metric (imu_checks: high-passed
+    per-axis sigma; VIBRATION x/y/z = accelerometer, NAMED_VALUE_FLOAT GYRO_VIBE = gyro)
+    exceeds its threshold (0.003 rad/s; the tactical gyro's clean figure ~0.0007 rad/s,
+    tenfold noise ~0.005): STATUSTEXT "IMU vibration high" within 1 s (tau 0.5 s), cleared
+    after the end (hysteresis 0.7); error still bounded; nowhere else."""
+    run_dir, _, nav, tl = device_run
+    t0, d, rec, _ = _win(S.DEVICE, "noise_increase")
+    t_hi = tl.first_text("IMU vibration high", t0)
+    assert t_hi is not None and t_hi - t0 <= ALERT_S
+    t_ok = tl.first_text("IMU vibration ok", t0 + d)
+    assert t_ok is not None and t_ok - (t0 + d) <= 3.0  # EMA decay below 0.7 x threshold
+    gv = [(t, m.value) for t, m in tl.of("NAMED_VALUE_FLOAT") if m.name == "GYRO_VIBE"]
+    before = [v for t, v in gv if t0 - 10 <= t < t0]
+    during = [v for t, v in gv if t0 + 1.5 <= t < t0 + d]
+    assert before and during and max(before) < 0.003 < min(during)
+    others = [(t, x) for t, x in _texts_in(tl, 5.0, S.DEVICE_DURATION_S, ("IMU vibration high",))
+              if not t0 <= t < t0 + d + 1]
+    assert others == []
+    max_err, _ = _bounded(run_dir, t0, t0 + d + rec)
+    _record("imu_can noise_increase x10", alert_s=round(t_hi - t0, 2), recover_s=round(t_ok - t0 - d, 2),
+            gyro_vibe_before=round(max(before), 5), gyro_vibe_during=round(float(np.median(during)), 5),
+            max_h_err_m=round(max_err, 2))
+
+
+def test_scale_error_absorbed_no_false_alarm(device_run):
+    run_dir, _, _, tl = device_run
+    t0, d, rec, _ = _win(S.DEVICE, "scale_error")
+    assert _texts_in(tl, t0, t0 + d + rec, ("IMU accel", "IMU gyro", "IMU lost")) == []
+    max_err, _ = _bounded(run_dir, t0, t0 + d + rec)
+    _record("imu_can scale_error accel 1 %", max_h_err_m=round(max_err, 2))
+
+
+def _settle_s(track, t0, t1, col, step):
+    """Time after t0 from which the bias estimate stays within 20 % of the step of its value
+    just before t0 + step (the true change; sign: the estimate is what is subtracted)."""
+    tr = np.array(track)
+    pre = tr[(tr[:, 0] >= t0 - 8.0) & (tr[:, 0] < t0), col]
+    target = float(np.mean(pre)) + step
+    w = (tr[:, 0] >= t0) & (tr[:, 0] < t1)
+    ok = np.abs(tr[w, col] - target) <= 0.2 * abs(step)
+    ts = tr[w, 0]
+    for i in range(len(ok)):
+        if ok[i:].all():
+            return float(ts[i] - t0)
+    return None
+
+
+@pytest.mark.parametrize("name,col,key", [("accel_bias_step", 1, "bias_mps2"), ("gyro_bias_step", 4, "bias_radps")])
+def test_bias_step_learned_flagged_by_innovations_and_bounded(device_run, name, col, key):
+    """A bias step of 50x the tactical grade's 1-sigma: the innovations contradict the bias
+    model; the bias watch raises the bias uncertainty (STATUSTEXT "IMU bias inconsistent")
+    and the bias state learns the step (settle: within 20 % of the step, measured from the
+    report's per-epoch bias estimates); the error stays inside 3 sigma + BIAS_MARGIN_M."""
+    run_dir, _, nav, tl = device_run
+    t0, d, rec, p = _win(S.DEVICE, name)
+    t_flag = tl.first_text("IMU bias inconsistent", t0)
+    assert t_flag is not None and t_flag < t0 + d
+    settle = _settle_s(nav["imu_checks"]["bias_track_t_ba_bg"], t0, t0 + d, col, p[key])
+    assert settle is not None and settle <= d - 5.0
+    max_err, excess = _bounded(run_dir, t0, t0 + d + rec, BIAS_MARGIN_M)
+    _record(f"imu_can {name}", flag_s=round(t_flag - t0, 2), bias_settle_s=round(settle, 2),
+            max_h_err_m=round(max_err, 2), beyond_3sigma_m=round(max(0.0, excess), 2))
+
+
+# ------------------------------------------------------------------------------ CAN-link faults
+
+SILENT = ("intermittent", "babbling_starve", "off_all", "bus_off")
+
+
+def test_can_run_survives_and_mavlink_keeps_its_rates(can_run):
+    run_dir, _, nav, tl = can_run
+    assert nav["nav_rows"] > 0
+    for name, _, _, t0, d, _, rec in S.CAN:
+        # during CAN silence the IMU's 50 Hz lockstep ack (or the babbler's frame times) is the clock
+        _rates_ok(tl, t0, t0 + d + rec, 45.0)
+
+
+@pytest.mark.parametrize("name", ["frame_loss_10pct", "frame_loss_bursts", "corruption", "jitter",
+                                  "reordering", "babbling", "counter_reset", "slow",
+                                  "delayed_can_bus", "delayed_imu_can"])
+def test_link_fault_absorbed_counted_no_false_imu_lost(can_run, name):
+    """Lost / corrupted / late / reordered frames and a babbler below a full bus: the decoder
+    counts what it rejects, prediction spans the lost samples (one longer step), no "IMU lost"
+    (no gap reaches the 0.2 s watchdog limit), no satellite excluded, error bounded."""
+    run_dir, _, nav, tl = can_run
+    t0, d, rec, _ = _win(S.CAN, name)
+    bad = _texts_in(tl, t0, t0 + d + rec, ("IMU lost", "excluded"))
+    assert bad == [], bad
+    max_err, _ = _bounded(run_dir, t0, t0 + d + rec)
+    _record(f"can {name}", max_h_err_m=round(max_err, 2))
+
+
+def test_link_counters_in_the_report(can_run):
+    run_dir, _, nav, _ = can_run
+    can = nav["wires"]["can"]
+    rej = can["rejected_by_reason"]
+    assert can["lost_samples"] > 0 and rej.get("bad_crc", 0) > 0 and rej.get("unknown_id", 0) > 0
+    assert rej.get("counter_jump", 0) >= 2 and rej.get("out_of_order", 0) + rej.get("incomplete", 0) > 0
+    assert nav["imu_checks"]["gaps_spanned"] > 0 and nav["imu_checks"]["gap_max_s"] >= 4.9
+    _record("can link counters", lost_samples=can["lost_samples"], rejected=rej,
+            gaps_spanned=nav["imu_checks"]["gaps_spanned"], gap_max_s=round(nav["imu_checks"]["gap_max_s"], 3))
+
+
+@pytest.mark.parametrize("name", ["babbling_starve", "off_all", "bus_off"])
+def test_imu_silence_flagged_within_1s_gap_spanned_no_healthy_satellite_excluded(can_run, name):
+    """A starved bus / the IMU off / bus-off: "IMU lost" + gyro bit cleared within 1 s,
+    "IMU regained" within 1 s of the end; the EKF propagates state and covariance across the
+    whole gap (pieces of 10 ms, unmeasured-input process noise), so the first epochs after the
+    gap exclude no healthy satellite and the error stays inside 3 sigma."""
+    run_dir, _, nav, tl = can_run
+    t0, d, rec, _ = _win(S.CAN, name)
+    t_text = tl.first_text("IMU lost", t0)
+    t_bit = _health(tl, GYRO, False, t0)
+    assert t_text is not None and t_bit is not None, _texts_in(tl, t0, t0 + d + rec)
+    alert = max(t_text, t_bit) - t0
+    assert alert <= ALERT_S
+    end = t0 + d
+    t_back = tl.first_text("IMU regained", end)
+    t_bit2 = _health(tl, GYRO, True, end)
+    assert t_back is not None and t_bit2 is not None
+    recover = max(t_back, t_bit2) - end
+    assert recover <= RECOVER_S
+    assert _texts_in(tl, t0, end + rec, ("excluded",)) == []
+    max_err, _ = _bounded(run_dir, t0, end + rec)
+    _record(f"can {name}", alert_s=round(alert, 2), recover_s=round(recover, 2), max_h_err_m=round(max_err, 2))
+
+
+def test_intermittent_each_off_period_flagged_and_regained(can_run):
+    run_dir, _, nav, tl = can_run
+    t0, d, rec, p = _win(S.CAN, "intermittent")
+    cyc = p["on_s"] + p["off_s"]
+    alerts, recovers = [], []
+    k = 0
+    while t0 + k * cyc < t0 + d - 1e-9:
+        off0 = t0 + k * cyc
+        on0 = off0 + p["off_s"]
+        t_lost = tl.first_text("IMU lost", off0)
+        t_back = tl.first_text("IMU regained", on0)
+        assert t_lost is not None and t_lost - off0 <= ALERT_S and t_lost < on0
+        assert t_back is not None and t_back - on0 <= RECOVER_S
+        alerts.append(t_lost - off0)
+        recovers.append(t_back - on0)
+        k += 1
+    assert _texts_in(tl, t0, t0 + d + rec, ("excluded",)) == []
+    max_err, _ = _bounded(run_dir, t0, t0 + d + rec)
+    _record("imu_can intermittent 1 s / 1 s", alert_s=round(max(alerts), 2), recover_s=round(max(recovers), 2),
+            max_h_err_m=round(max_err, 2))
