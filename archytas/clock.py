@@ -3,6 +3,7 @@ every other node's lockstep client."""
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 
@@ -11,6 +12,9 @@ import zenoh
 from archytas.contracts import keys
 from archytas.contracts.clock import (
     ACK_PERIOD_S,
+    ENV_DOWN_UNTIL_SIM_S,
+    ENV_RESUME_SIM_S,
+    HEARTBEAT_S,
     LOCKSTEP_WINDOW_S,
     READY,
     READY_PERIOD_S,
@@ -77,11 +81,21 @@ class LockstepGate:
 
 
 class LockstepClient:
-    """Held by every other node: says READY until the first sample, then acks progress."""
+    """Held by every other node: says READY until the first sample, then acks progress.
 
-    def __init__(self, session: zenoh.Session, node: str, period_s: float = ACK_PERIOD_S):
+    Restarted by the launcher (issue 7 ``process_kill``; env ``ENV_RESUME_SIM_S``), it announces
+    that resume time instead of READY: the flight node, stalled on the dead process, goes on.
+    An idle client repeats its last ack every ``heartbeat_s`` wall seconds, so acks lost while
+    the router was down (``router_restart``) are sent again once the session has reconnected."""
+
+    def __init__(self, session: zenoh.Session, node: str, period_s: float = ACK_PERIOD_S,
+                 resume_s: float | None = None, heartbeat_s: float = HEARTBEAT_S):
         self.node = node
         self.period_s = min(float(period_s), ACK_PERIOD_S)
+        if resume_s is None:
+            resume_s, _ = restart_from_env()
+        self.resume_s = resume_s
+        self.heartbeat_s = float(heartbeat_s)
         # reliable like the data publishers: Zenoh orders samples of one session only within one
         # reliability channel, and the nav computer relies on a source's ack arriving after the
         # frames that source published before it (nav_computer.horizon rule 6)
@@ -89,13 +103,22 @@ class LockstepClient:
             keys.ack_key(node), congestion_control=zenoh.CongestionControl.BLOCK,
             reliability=zenoh.Reliability.RELIABLE,
         )
-        self._last = READY
+        self._last = READY if resume_s is None else float(resume_s)
+        self._last_put_wall = time.monotonic()
+        self._lock = threading.Lock()  # the publisher is closed under it (no put after close)
+        self._closed = False
         self._started = threading.Event()
+        self._stop = threading.Event()
         self.done = threading.Event()
         self.final_time_s: float | None = None
         self._done_sub = session.declare_subscriber(keys.CLOCK_DONE, self._on_done)
         self._ready_thread = threading.Thread(target=self._say_ready, daemon=True)
         self._ready_thread.start()
+
+    @property
+    def last_acked_s(self) -> float:
+        """The newest time announced (READY before the first, the resume time if restarted)."""
+        return self._last
 
     def _on_done(self, sample: zenoh.Sample) -> None:
         try:
@@ -104,18 +127,54 @@ class LockstepClient:
             return
         self.done.set()
 
+    def _put(self, t: float | None) -> None:
+        """Publish ``t`` (None: the newest acked, read under the lock, so that the heartbeat
+        thread never puts an older value after a newer one of the node's thread)."""
+        with self._lock:
+            if self._closed:
+                return
+            if t is None:
+                t = self._last
+            self._last_put_wall = time.monotonic()
+            try:
+                self._pub.put(Ack(self.node, t).encode())
+            except zenoh.ZError:  # session closing: the node is ending anyway
+                pass
+
     def _say_ready(self) -> None:
-        while not self._started.is_set() and not self.done.is_set():
-            self._pub.put(Ack(self.node, READY).encode())
+        first = self._last  # READY, or the resume time of a restarted process
+        while not self._started.is_set() and not self.done.is_set() and not self._stop.is_set():
+            self._put(first)
             self._started.wait(READY_PERIOD_S)
+        if self.heartbeat_s <= 0:
+            return
+        while not self._stop.wait(self.heartbeat_s / 2):
+            if time.monotonic() - self._last_put_wall >= self.heartbeat_s:
+                self._put(None)  # the node's newest ack, never a newer one
 
     def ack(self, sim_time_s: float, force: bool = False) -> None:
         self._started.set()
         if force or sim_time_s - self._last >= self.period_s - 1e-9:
             self._last = sim_time_s
-            self._pub.put(Ack(self.node, sim_time_s).encode())
+            self._put(sim_time_s)
 
     def close(self) -> None:
         self._started.set()
+        self._stop.set()
+        self._ready_thread.join(timeout=1.0)
+        with self._lock:
+            self._closed = True
         self._done_sub.undeclare()
         self._pub.undeclare()
+
+
+def restart_from_env(environ=None) -> tuple[float | None, float | None]:
+    """(resume ack, down until) in sim s for a process the launcher restarted, else (None, None)."""
+    env = os.environ if environ is None else environ
+    out = []
+    for var in (ENV_RESUME_SIM_S, ENV_DOWN_UNTIL_SIM_S):
+        try:
+            out.append(float(env[var]) if env.get(var) else None)
+        except ValueError:
+            out.append(None)
+    return out[0], out[1]

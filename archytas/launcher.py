@@ -13,6 +13,7 @@ import ctypes
 import datetime as _dt
 import importlib.util
 import json
+import math
 import os
 import signal
 import socket
@@ -25,7 +26,13 @@ from pathlib import Path
 from typing import Any
 
 from archytas import runfolder
-from archytas.scenario import ConfigError, Scenario, apply_overrides, dump_scenario_toml, load_scenario
+from archytas.scenario import (
+    ConfigError,
+    Scenario,
+    apply_overrides,
+    dump_scenario_toml,
+    load_scenario,
+)
 from archytas.topology import NODES, NodeSpec
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -165,11 +172,12 @@ class Bench:
             args += ["--lockstep-nodes", ",".join(self.lockstep_names())]
         return args
 
-    def _spawn(self, spec: NodeSpec, restart: int = 0) -> Child:
+    def _spawn(self, spec: NodeSpec, restart: int = 0, env_extra: dict[str, str] | None = None) -> Child:
         log_path = self.run_dir / "logs" / f"{spec.name}.log"
         env = self.env(spec.name)
         if restart:
             env["ARCHYTAS_RESTART"] = str(restart)  # a restarted node appends, never truncates
+        env.update(env_extra or {})
         with open(log_path, "ab" if restart else "wb") as fh:
             if restart:
                 fh.write(f"\n==== restart {restart} by the launcher ====\n".encode())
@@ -198,11 +206,11 @@ class Bench:
         c.proc.wait(10)
         return c
 
-    def restart(self, name: str) -> Child:
+    def restart(self, name: str, env_extra: dict[str, str] | None = None) -> Child:
         old = self.child(name)
         n = self.restarts.get(name, 0) + 1
         self.restarts[name] = n
-        new = self._spawn(old.spec, restart=n)
+        new = self._spawn(old.spec, restart=n, env_extra=env_extra)
         self.children[self.children.index(old)] = new
         self.expected_dead.discard(name)
         return new
@@ -274,6 +282,7 @@ class _Progress:
         self.enabled = True
         self.duration_s = duration_s
         self.t = 0.0
+        self.acks: dict[str, float] = {}  # newest ack of each node (process faults resume from it)
         self._session = None
         if True:
             try:
@@ -286,9 +295,11 @@ class _Progress:
 
                 def on_ack(sample):
                     try:
-                        self.t = max(self.t, Ack.decode(sample.payload.to_bytes()).sim_time_s)
+                        a = Ack.decode(sample.payload.to_bytes())
                     except (ValueError, KeyError):
-                        pass
+                        return
+                    self.t = max(self.t, a.sim_time_s)
+                    self.acks[a.node] = max(self.acks.get(a.node, a.sim_time_s), a.sim_time_s)
 
                 self._sub = self._session.declare_subscriber(keys.CLOCK_ACK_ALL, on_ack)
             except Exception as exc:  # progress is cosmetic; never fail a run on it
@@ -320,16 +331,46 @@ class ProcessFaults:
     """The launcher's part of fault injection (issue 7): ``process_kill`` (a node killed by PID and
     restarted after ``restart_after_s`` wall seconds, warm-starting from the wires alone) and
     ``router_restart`` (the Zenoh router down for ``down_s``), from the scenario's timeline at
-    sim times read from the lockstep acks."""
+    sim times read from the lockstep acks.
+
+    Lockstep resume (fast mode): the flight node stalls on a dead lockstep node (it waits for its
+    ack), so the restarted process is told, in its environment, the ack to announce instead of
+    READY -- the dead process's last ack seen on the bus + the lockstep window, which releases
+    the next window of truth -- and, for an emulator, the sim time it stays silent until: its
+    last ack + ``restart_after_s`` (the outage in sim seconds, as in realtime, so the nav
+    computer sees the wire lost).  The resume point comes from the bus (the launcher reads every
+    ack), never from a file the killed process was writing (a SIGKILL between the truncation and
+    the write of that file left it empty: the restarted process then said READY and the bench
+    stalled for good -- the intermittent restart of phase 2)."""
 
     KINDS = ("process_kill", "router_restart")
 
-    def __init__(self, bench: Bench, timeline) -> None:
+    def __init__(self, bench: Bench, timeline, acks: dict[str, float] | None = None) -> None:
         self.bench = bench
         self.pending = sorted((f for f in timeline if f.kind in self.KINDS),
                               key=lambda f: f.start_s or 0.0)
-        self.restart_at: dict[str, float] = {}
+        self.acks = acks if acks is not None else {}
+        self.restart_at: dict[str, tuple[float, dict[str, str]]] = {}
+        self._resuming: dict[str, tuple[float, dict]] = {}  # restarted: sim time then, kill entry
         self.log: list[dict] = []
+
+    def _resume_env(self, name: str, sim_t_s: float, delay_s: float) -> tuple[dict[str, str], dict]:
+        from archytas.contracts.clock import (
+            ENV_DOWN_UNTIL_SIM_S,
+            ENV_RESUME_SIM_S,
+            LOCKSTEP_WINDOW_S,
+        )
+
+        spec = next((s for s in self.bench.specs if s.name == name), None)
+        if spec is None or not spec.lockstep or self.bench.sc.mode != "fast":
+            return {}, {}
+        last = self.acks.get(name)
+        base = max(last if last is not None and last >= 0 else sim_t_s, 0.0)
+        resume = base + LOCKSTEP_WINDOW_S
+        down_until = base + max(delay_s, 0.0)
+        env = {ENV_RESUME_SIM_S: f"{resume:.6f}", ENV_DOWN_UNTIL_SIM_S: f"{down_until:.6f}"}
+        return env, {"last_ack_sim_s": None if last is None else round(last, 3),
+                     "resume_ack_sim_s": round(resume, 3), "down_until_sim_s": round(down_until, 3)}
 
     def poll(self, sim_t_s: float) -> None:
         now = time.monotonic()
@@ -342,17 +383,32 @@ class ProcessFaults:
             sig = signal.SIGTERM if f.params.get("signal") == "SIGTERM" else signal.SIGKILL
             self.bench.kill(name, sig)
             delay = float(f.params.get("down_s", f.params.get("restart_after_s", 1.0)))
-            self.log.append({"fault": f.fault_id, "kind": f.kind, "target": name,
-                             "killed_at_sim_s": round(sim_t_s, 3), "restart_after_wall_s": delay})
+            entry = {"fault": f.fault_id, "kind": f.kind, "target": name,
+                     "killed_at_sim_s": round(sim_t_s, 3), "restart_after_wall_s": delay,
+                     "killed_wall_s": round(now, 3)}
+            env, info = self._resume_env(name, sim_t_s, delay)
+            entry.update(info)
+            self.log.append(entry)
             print(f"fault {f.fault_id}: killed {name} at sim {sim_t_s:.2f} s", file=sys.stderr)
             if delay >= 0:
-                self.restart_at[name] = now + delay
-        for name, at in list(self.restart_at.items()):
+                self.restart_at[name] = (now + delay, env)
+                self._resuming.pop(name, None)
+                self._resuming[name] = (math.inf, entry)
+        for name, (at, env) in list(self.restart_at.items()):
             if now >= at:
                 del self.restart_at[name]
-                self.bench.restart(name)
-                self.log.append({"target": name, "restarted_at_sim_s": round(sim_t_s, 3)})
+                self.bench.restart(name, env)
+                self.log.append({"target": name, "restarted_at_sim_s": round(sim_t_s, 3),
+                                 "restarted_wall_s": round(now, 3)})
                 print(f"restarted {name} at sim {sim_t_s:.2f} s", file=sys.stderr)
+                if name in self._resuming:
+                    self._resuming[name] = (sim_t_s, self._resuming[name][1])
+        # the bench clock moving again after a restart (figures: wall time from kill to resume)
+        for name, (t_then, entry) in list(self._resuming.items()):
+            if sim_t_s > t_then + 0.1:
+                del self._resuming[name]
+                entry["resumed_at_sim_s"] = round(sim_t_s, 3)
+                entry["resumed_after_kill_wall_s"] = round(now - entry["killed_wall_s"], 2)
 
 
 def prepare(scenario: str, out_dir: Path | None, overrides: dict[str, Any] | None,
@@ -395,7 +451,7 @@ def run(scenario: str, out_dir: Path | None = None, overrides: dict[str, Any] | 
         prog = _Progress(bench, sc.duration_s, progress)
         from archytas.contracts.faults import timeline_from_scenario
 
-        faults = ProcessFaults(bench, timeline_from_scenario(sc.faults))
+        faults = ProcessFaults(bench, timeline_from_scenario(sc.faults), prog.acks)
         flight = bench.child("flight_dynamics")
         last_t, last_change = -1.0, time.monotonic()
         while flight.proc.poll() is None:

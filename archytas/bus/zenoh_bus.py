@@ -16,6 +16,7 @@ import zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 ENV_ENDPOINT = "ARCHYTAS_ZENOH"
+RECONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}
 
 
 def endpoint_from_env(flag: str | None = None) -> str:
@@ -54,6 +55,9 @@ def client_config(endpoint: str, user: str | None = None, password: str | None =
     # a client retries its router forever: services in compose start in any order
     cfg.insert_json5("connect/timeout_ms", "-1")
     cfg.insert_json5("connect/exit_on_failure", "false")
+    # after a router restart (issue 7, fault router_restart) reconnect within ~0.5 s, not zenoh's
+    # default 1 s doubling backoff: the session re-declares its subscribers and publishers itself
+    cfg.insert_json5("connect/retry", json.dumps(RECONNECT_RETRY))
     return cfg
 
 

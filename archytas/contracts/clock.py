@@ -21,6 +21,16 @@ READY_PERIOD_S = 0.1
 LOCKSTEP_WINDOW_S = 0.5  # how far truth may lead the slowest node (sim seconds)
 ACK_PERIOD_S = 0.05  # nodes ack at least this often in sim time (must stay below any window)
 MODES = ("fast", "realtime")
+HEARTBEAT_S = 0.5  # wall s: an idle node repeats its last ack this often (acks lost while the
+#                    router was down, issue 7 router_restart, would otherwise stall the bench)
+
+# A process restarted by the launcher (issue 7 process_kill) is told where the bench is:
+# RESUME = the ack it announces instead of READY (the killed process's last ack + the window,
+# so the flight node, stalled on the dead process, publishes again); DOWN_UNTIL = the sim time
+# until which an emulator stays silent (killed at its last ack, back restart_after_s later: in
+# fast mode the outage is counted in sim seconds, as it is in realtime).
+ENV_RESUME_SIM_S = "ARCHYTAS_RESUME_SIM_S"
+ENV_DOWN_UNTIL_SIM_S = "ARCHYTAS_DOWN_UNTIL_SIM_S"
 
 
 @dataclass(frozen=True)

@@ -211,7 +211,17 @@ def main(ctx: NodeContext) -> int:
     wall0 = time.monotonic()
     cpu0 = time.process_time()
 
+    from archytas.clock import restart_from_env
+
+    # restarted by the launcher (process_kill): silent until the sim time it comes back at (the
+    # outage in sim seconds); that truth is acked (the nav computer's clock while CAN is silent)
+    _, down_until = restart_from_env()
+    skipped = [0]
+
     def on_truth(ts: TruthState) -> None:
+        if down_until is not None and ts.t_s < down_until - 1e-9:
+            skipped[0] += 1
+            return
         msgs = emitter.on_truth(ts)  # the last sample is at the truth time: its board query holds
         sender.send_frames(msgs, board.sim_s(truth_gps_s(ts)), emitter.active)
 
@@ -235,6 +245,8 @@ def main(ctx: NodeContext) -> int:
     rep.update(board.report())
     if "stopped" in stats:
         rep["stopped"] = stats["stopped"]
+    if down_until is not None:
+        rep["restart"] = {"down_until_sim_s": down_until, "truth_skipped": skipped[0]}
     ctx.write_report(rep)
     print(f"imu_can: {rep['samples']} samples, {rep['frames_sent']} frames sent, "
           f"bus load {100 * rep['bus_load_measured']:.1f} %", flush=True)

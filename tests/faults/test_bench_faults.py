@@ -236,10 +236,9 @@ def test_gnss_outage_30s_coasts_within_10m_flagged_and_recovers(gnss_run):
             max_h_err_m=round(float(err[w].max()), 2))
 
 
-# ------------------------------------------------------------------------------ run B: IMU, process
+# ------------------------------------------------------------------------------ run B: IMU
 
 CAN_T, CAN_D = 15.0, 2.0
-KILL_T = 30.0
 B_DURATION = 55.0
 
 
@@ -268,40 +267,4 @@ def test_can_bus_off_flagged_within_1s_and_cleared(imu_run):
     _record("can_bus bus_off 2 s", alert_s=round(alert, 2), recover_s=round(max(t_back, t_h2) - end, 2))
 
 
-@pytest.fixture(scope="module")
-def restart_run(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("bench-restart")
-    path = _scenario(tmp, "process-faults", B_DURATION,
-                     [Fault("nav_computer", "process_kill", KILL_T, 0.0, {"restart_after_s": 1.0})])
-    run_dir = tmp / "run"
-    rep = run(str(path), run_dir, progress=False)
-    return run_dir, rep, Tlog(run_dir / "telemetry.tlog")
-
-
-@pytest.mark.skipif(os.environ.get("ARCHYTAS_TEST_RESTART") != "1", reason=(
-    "intermittent, so opt-in (ARCHYTAS_TEST_RESTART=1): passed 5 of 6 local runs; once the "
-    "bench did not resume after the restart (not yet diagnosed)"))
-def test_nav_killed_and_restarted_reconverges(restart_run):
-    """GIVEN the nav computer SIGKILLed mid-approach and restarted 1 s later, THEN the new
-    process warm-starts from the wires alone: ephemerides come with the station's next 1005/1019
-    (every 10 s), then two snapshot fixes; stated bound: valid navigation within 15 s."""
-    run_dir, rep, tl = restart_run
-    pf = rep.get("process_faults") or json.loads((run_dir / "report.json").read_text())["process_faults"]
-    killed = next(x for x in pf if "killed_at_sim_s" in x)
-    restarted = next(x for x in pf if "restarted_at_sim_s" in x)
-    nav = json.loads((run_dir / "reports" / "nav_computer.json").read_text())
-    assert nav["restart"] == 1 and nav["reproducible_by_replay"] is False
-    assert any("restarted" in r for r in nav["not_reproducible_because"])
-    t, err, s3, flags = _errors(run_dir)
-    # one table (no second header), times increasing
-    assert np.all(np.diff(t) > 0)
-    after = t > killed["killed_at_sim_s"]
-    assert after.any()
-    t_valid = float(t[after][0])  # first row of the new process (rows are written once initialised)
-    w = t >= t_valid
-    assert np.all(err[w] <= s3[w] + 1.0) and float(err[w].max()) <= 10.0
-    t_fix = tl.first("ESTIMATOR_STATUS", lambda m: m.flags & ABS, t_valid)
-    assert t_fix is not None and t_fix - killed["killed_at_sim_s"] <= 15.0
-    _record("nav_computer process_kill", valid_after_kill_s=round(t_valid - killed["killed_at_sim_s"], 2),
-            mavlink_abs_fix_after_kill_s=round(t_fix - killed["killed_at_sim_s"], 2),
-            restarted_at_sim_s=restarted["restarted_at_sim_s"])
+# The nav computer's restart (process_kill) moved to tests/faults/test_bench_process.py (run P).
