@@ -151,7 +151,7 @@ class CommandAuthenticator:
     with its own pymavlink parser (never raises) -- the fuzzing entry point."""
 
     def __init__(self, key: bytes | None, require_signing: bool | None = None, link_id: int = 0,
-                 src_system: int = 1, src_component: int = 1) -> None:
+                 src_system: int = 1, src_component: int = 1, answer_refused: bool = False) -> None:
         if key is not None and len(key) != 32:
             raise ValueError("MAVLink signing key must be 32 bytes")
         self.key = key
@@ -159,6 +159,10 @@ class CommandAuthenticator:
         if self.require_signing and key is None:
             raise ValueError("require_signing needs a key")
         self.link_id = link_id
+        # answer_refused: pymavlink lets an unsigned / wrongly signed command through to
+        # ``check`` (which refuses and counts it) so the application can answer it
+        # (COMMAND_ACK DENIED); False: pymavlink drops it in the parser (no answer)
+        self.answer_refused = answer_refused
         self.refused: Counter[str] = Counter()  # "<reason>:<MSG>"
         self.accepted: Counter[str] = Counter()
         self.parse_errors = 0
@@ -203,6 +207,8 @@ class CommandAuthenticator:
         wrong = bad > self._badsig_seen.get(id(mav), 0)
         self._badsig_seen[id(mav)] = bad
         if msg_id in COMMAND_IDS and self.require_signing:
+            if self.answer_refused:
+                return True  # refused and counted by ``check`` (which sees the signature block)
             self.refused[f"{'bad_signature' if wrong else 'unsigned'}:{_NAMES[msg_id]}"] += 1
             return False
         return True
@@ -220,8 +226,9 @@ class CommandAuthenticator:
         if msg.get_signed() if hasattr(msg, "get_signed") else getattr(msg, "_signed", False):
             self.accepted[f"signed:{mtype}"] += 1
             return Decision(True, "signed")
-        self.refused[f"unsigned:{mtype}"] += 1
-        return Decision(False, "unsigned")
+        reason = "bad_signature" if _has_signature_block(msg) else "unsigned"
+        self.refused[f"{reason}:{mtype}"] += 1
+        return Decision(False, reason)
 
     def feed(self, data: bytes) -> list[Any]:
         """Parse raw bytes; return the commands accepted (others counted).  Never raises.
@@ -263,6 +270,15 @@ class CommandAuthenticator:
         return {"signing": self.require_signing, "accepted": dict(self.accepted),
                 "refused": dict(self.refused), "refused_total": self.refusals(),
                 "parse_errors": self.parse_errors, "internal_errors": self.internal_errors}
+
+
+def _has_signature_block(msg: Any) -> bool:
+    """MAVLink 2 frame with the 'signed' incompatibility flag (byte 2, bit 0)."""
+    try:
+        buf = msg.get_msgbuf()
+        return len(buf) > 2 and buf[0] == 0xFD and bool(buf[2] & 0x01)
+    except Exception:  # noqa: BLE001 - a message without a buffer: built locally, unsigned
+        return False
 
 
 def _msg_name(mav: Any, msg_id: int) -> str:

@@ -5,6 +5,12 @@ decodes the stream into ``telemetry.LiveState``, records every packet into ``tel
 (``TlogWriter``: the format pymavlink's mavlogfile and MAVProxy write, which QGroundControl and
 Mission Planner open) and serves the dashboard.  Not a lockstep node: it leaves when it sees
 ``keys.CLOCK_DONE`` (after a short drain) or on SIGTERM.
+
+MAVLink 2 signing (issue 7; ``archytas.mavlink_security``): with ``ARCHYTAS_MAVLINK_KEY`` or
+``ARCHYTAS_MAVLINK_KEY_FILE`` set, the link speaks MAVLink 2, everything the monitor sends
+(its HEARTBEAT, ``send_command_long`` / ``inject_failure``) is signed, and every received message
+without a valid signature is dropped before the tlog and the dashboard (``SignedLink``), counted
+in the report as ``signing.refused`` (``unsigned:<MSG>`` / ``bad_signature:<MSG>``).
 """
 
 from __future__ import annotations
@@ -64,12 +70,23 @@ class Monitor:
     """One GCS link.  ``run(stop)`` loops until ``stop`` is set; usable in-process by tests."""
 
     def __init__(self, state: LiveState, mavlink_port: int, tlog_path: Path | None = None,
-                 heartbeat_hz: float = 1.0):
+                 heartbeat_hz: float = 1.0, signing_key: bytes | None = None):
         mu = mavutil()
         self._mu = mu
-        self.conn = mu.mavlink_connection(f"udpin:127.0.0.1:{mavlink_port}",
-                                          source_system=GCS_SYSID,
-                                          source_component=mu.mavlink.MAV_COMP_ID_MISSIONPLANNER)
+        self.signing = None
+        if signing_key is None:
+            self.conn = mu.mavlink_connection(f"udpin:127.0.0.1:{mavlink_port}",
+                                              source_system=GCS_SYSID,
+                                              source_component=mu.mavlink.MAV_COMP_ID_MISSIONPLANNER)
+        else:  # signing needs MAVLink 2 whatever MAVLINK20 said when mavutil was imported
+            from archytas.mavlink_security import SignedLink, mavlink2_connection
+
+            self.conn = mavlink2_connection(f"udpin:127.0.0.1:{mavlink_port}", GCS_SYSID,
+                                            mu.mavlink.MAV_COMP_ID_MISSIONPLANNER)
+            self.signing = SignedLink(signing_key)
+            self.signing.install(self.conn)
+        self.acks: list[tuple[int, int]] = []  # COMMAND_ACK (command, result), in arrival order
+        self.commands_sent = 0
         self.state = state
         self.link = LinkTracker()
         self.tlog = TlogWriter(tlog_path) if tlog_path is not None else None
@@ -85,6 +102,17 @@ class Monitor:
             self.heartbeats_sent += 1
         except OSError:  # nobody to send to yet (udpin answers the last sender)
             pass
+
+    def send_command_long(self, command: int, *params: float, target_system: int = 1,
+                          target_component: int = 1) -> None:
+        """COMMAND_LONG to the vehicle (signed when signing is on); the answer lands in ``acks``."""
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        self.conn.mav.command_long_send(target_system, target_component, command, 0, *p[:7])
+        self.commands_sent += 1
+
+    def inject_failure(self, unit: int, failure_type: int, instance: int = 0) -> None:
+        """MAV_CMD_INJECT_FAILURE (420): param1 FAILURE_UNIT, param2 FAILURE_TYPE, param3 instance."""
+        self.send_command_long(self._mu.mavlink.MAV_CMD_INJECT_FAILURE, unit, failure_type, instance)
 
     def poll(self, timeout_s: float = 0.05) -> int:
         """Receive what is waiting (up to ``timeout_s`` for the first); returns messages handled."""
@@ -104,6 +132,8 @@ class Monitor:
     def _handle(self, msg) -> None:
         if msg.get_type() == "BAD_DATA":
             return
+        if msg.get_type() == "COMMAND_ACK":
+            self.acks.append((int(msg.command), int(msg.result)))
         now = time.monotonic()
         self.link.on_message(msg, now)
         if self.tlog is not None:
@@ -129,7 +159,16 @@ class Monitor:
             "tlog_packets": self.tlog.packets if self.tlog else 0,
             "tlog_bytes": self.tlog.bytes if self.tlog else 0,
             "statustext": len([e for e in self.state.events if e["source"].startswith("mavlink")]),
+            "commands_sent": self.commands_sent,
+            "command_acks": [{"command": c, "result": r} for c, r in self.acks],
+            "signing": self.signing_report(),
         }
+
+    def signing_report(self) -> dict:
+        if self.signing is None:
+            return {"signing": False}
+        sg = self.conn.mav.signing
+        return {**self.signing.stats(), "signed_received": int(sg.goodsig_count)}
 
     def close(self) -> None:
         if self.tlog is not None:
@@ -176,7 +215,10 @@ def main(ctx, args) -> int:
     stop, done = threading.Event(), threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    mon = Monitor(state, port, ctx.run_dir / "telemetry.tlog")
+    from archytas.mavlink_security import key_from_env
+
+    key = key_from_env()
+    mon = Monitor(state, port, ctx.run_dir / "telemetry.tlog", signing_key=key)
     session, subs = None, []
     if not args.no_zenoh:
         from archytas.bus.zenoh_bus import open_client
@@ -193,7 +235,8 @@ def main(ctx, args) -> int:
             print(f"ground_station: dashboard {server.url}", file=sys.stderr)
         except OSError as exc:
             print(f"ground_station: dashboard port {dport} unavailable ({exc})", file=sys.stderr)
-    print(f"ground_station: listening for MAVLink on udp 127.0.0.1:{port}", file=sys.stderr)
+    print(f"ground_station: listening for MAVLink on udp 127.0.0.1:{port}"
+          f"{' (MAVLink 2 signing on)' if key is not None else ''}", file=sys.stderr)
     last_line = 0.0
     done_at: float | None = None
     try:
@@ -222,7 +265,9 @@ def main(ctx, args) -> int:
             session.close()
         ctx.write_report(rep)
         print(f"ground_station: {rep['messages']} messages, loss {rep['link_loss_pct']:.2f} %, "
-              f"{rep['heartbeats_received']} heartbeats", file=sys.stderr)
+              f"{rep['heartbeats_received']} heartbeats"
+              f"{', refused (signing) ' + str(rep['signing']['refused']) if rep['signing'].get('refused') else ''}",
+              file=sys.stderr)
     return 0
 
 

@@ -597,12 +597,13 @@ class ImuCanDecoder:
 
     def feed(self, msg: can.Message) -> ImuWireSample | None:
         self.frames_fed += 1
+        waiting = bool(self._ready)  # a confirmed time jump decoded two samples: one per call
         try:
             out = self._feed(msg)
         except Exception:  # noqa: BLE001 - the policy is "never raise"; count it instead
             self.rejected["decode_error"] += 1
             out = None
-        if self._ready:  # a confirmed time jump decoded two samples at once: one per call
+        if waiting:
             if out is not None:
                 self._ready.append(out)
             return self._ready.popleft()
@@ -728,7 +729,7 @@ class ImuCanDecoder:
             self.rejected["incomplete"] += len(self._group)
             self._group, self._group_counter = {}, None
         self.resyncs += 1
-        return self._emit(g, counter, t_s)
+        return self._confirm_jump(g, counter, t_s)
 
     def _emit(self, g: dict, counter: int, t_s: float) -> ImuWireSample:
         (grade, temp, a_ok, g_ok, i_ok, a_sat, g_sat, i_sat, bit, rate) = g[ID_STATUS]

@@ -4,11 +4,17 @@
     archytas fault clear (--id ID | --target T [--type K] | --all) [--start S]
     archytas fault list-kinds [--json]
     archytas fault mavlink UNIT TYPE [INSTANCE]      what MAV_CMD_INJECT_FAILURE would do
+    archytas fault mavlink UNIT TYPE [INSTANCE] --send udpout:127.0.0.1:PORT [--timeout S]
+                                                     send it to a nav computer listening there
+                                                     (``--mavlink udpin:127.0.0.1:PORT``) and
+                                                     print its COMMAND_ACK; signed (MAVLink 2)
+                                                     when $ARCHYTAS_MAVLINK_KEY(_FILE) is set
     common flags: --zenoh ENDPOINT (default $ARCHYTAS_ZENOH), --dry-run (print, do not publish)
 
 Times are simulation seconds since scenario start; no ``--start`` means "now" (when each node
 processes the command).  Exit status: 0 sent, 2 bad input (one message naming the key and the
-allowed values), 1 the router cannot be reached.
+allowed values), 1 the router cannot be reached (``mavlink --send``: no COMMAND_ACK within
+``--timeout``), 3 (``mavlink --send``) answered, but not ACCEPTED.
 """
 
 from __future__ import annotations
@@ -32,7 +38,8 @@ from archytas.contracts.faults import (
     validate_fault,
 )
 
-EXIT_OK, EXIT_NO_ROUTER, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_NO_ROUTER, EXIT_BAD_INPUT, EXIT_NOT_ACCEPTED = 0, 1, 2, 3
+MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED"}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -70,7 +77,41 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("unit", help=f"FAILURE_UNIT name or number ({', '.join(FAILURE_UNIT)})")
     m.add_argument("type", help=f"FAILURE_TYPE name or number ({', '.join(FAILURE_TYPE)})")
     m.add_argument("instance", nargs="?", type=int, default=0)
+    m.add_argument("--send", default=None, metavar="udpout:127.0.0.1:PORT",
+                   help="send MAV_CMD_INJECT_FAILURE there and wait for its COMMAND_ACK")
+    m.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the COMMAND_ACK")
+    m.add_argument("--sysid", type=int, default=255, help="our MAVLink system id (a GCS: 255)")
     return p
+
+
+def send_inject_failure(endpoint: str, unit: int, failure_type: int, instance: int, timeout_s: float = 3.0,
+                        key: bytes | None = None, sysid: int = 255, target_system: int = 1,
+                        target_component: int = 1) -> int | None:
+    """MAV_CMD_INJECT_FAILURE over MAVLink 2 to ``endpoint`` (``udpout:127.0.0.1:PORT``, loopback
+    only), signed with ``key`` when given (``mavlink_security.SignedLink``: answers without a
+    valid signature are ignored); returns the COMMAND_ACK result, None if none came."""
+    import time
+
+    from archytas.mavlink_security import SignedLink, mavlink2_connection
+
+    kind, _, rest = endpoint.partition(":")
+    host, _, port = rest.rpartition(":")
+    if kind != "udpout" or not port.isdigit() or not (host.startswith("127.") or host == "localhost"):
+        raise FaultError(f"--send {endpoint!r}: expected udpout:127.0.0.1:PORT (loopback only)")
+    conn = mavlink2_connection(endpoint, sysid, 190)
+    try:
+        if key is not None:
+            SignedLink(key).install(conn)
+        conn.mav.command_long_send(target_system, target_component, 420, 0, float(unit), float(failure_type),
+                                   float(instance), 0, 0, 0, 0)
+        deadline = time.monotonic() + timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            m = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=min(left, 0.2))
+            if m is not None and m.command == 420:
+                return int(m.result)
+        return None
+    finally:
+        conn.close()
 
 
 def _params(items: list[str]) -> dict[str, str]:
@@ -140,6 +181,18 @@ def cli(argv: list[str] | None = None) -> int:
                                      a.instance)
             result = {v: k for k, v in {"ACCEPTED": 0, "TEMPORARILY_REJECTED": 1, "DENIED": 2,
                                         "UNSUPPORTED": 3, "FAILED": 4}.items()}[req.result]
+            if a.send is not None:
+                from archytas.mavlink_security import key_from_env
+
+                key = key_from_env()
+                got = send_inject_failure(a.send, _enum(a.unit, FAILURE_UNIT, "UNIT"),
+                                          _enum(a.type, FAILURE_TYPE, "TYPE"), a.instance, a.timeout, key, a.sysid)
+                if got is None:
+                    print(f"error: no COMMAND_ACK from {a.send} within {a.timeout} s"
+                          f"{' (signed)' if key else ' (unsigned)'}", file=sys.stderr)
+                    return EXIT_NO_ROUTER
+                print(f"COMMAND_ACK result: MAV_RESULT_{MAV_RESULT_NAMES.get(got, got)} (from {a.send})")
+                return EXIT_OK if got == 0 else EXIT_NOT_ACCEPTED
             print(f"COMMAND_ACK result: MAV_RESULT_{result} ({req.reason})")
             if req.command is not None:
                 print(encode_command(req.command).decode())

@@ -160,3 +160,21 @@ def test_mutation_fuzzer_is_deterministic_by_seed():
     c = M.ubx_cases(np.random.default_rng(4))
     xs, ys, zs = ([next(g) for _ in range(200)] for g in (a, b, c))
     assert xs == ys and xs != zs
+
+
+def test_imu_future_time_through_the_counter_restart_path_does_not_wedge_the_decoder():
+    from archytas.contracts.imu_can import ImuCanDecoder, ImuFrameEncoder, ImuWireSample
+
+    # found by the mutation fuzzer after the first fix: seven frames whose counter is behind
+    # (taken for a transmitter whose counter restarted: the resync path) with a CRC-valid
+    # corrupted time 4.5e8 s ahead; the resync emitted it and every later sample was out_of_order
+    d = ImuCanDecoder()
+    stream = _samples(20)
+    enc = ImuFrameEncoder()
+    behind = enc.encode(ImuWireSample(1.4e9 + 19.5 / 200.0, (0.1, 0.2, -9.8), (0.01, 0.02, -0.03), 0.0, 0.0, 1.0),
+                        (19 - 5) % 16)
+    stream.append(_corrupt_time(behind, 4.5e8))
+    stream += _samples(20, k0=20)
+    got = [s for frames in stream for f in frames if (s := d.feed(f)) is not None] + d.flush()
+    assert len(got) == 40 and d.rejected["time_jump"] == 7 and d.rejected["out_of_order"] == 0
+    assert max(s.sample_time_s for s in got) == pytest.approx(1.4e9 + 39 / 200.0, abs=1e-6)
