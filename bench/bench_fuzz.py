@@ -32,11 +32,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import numpy as np  # noqa: E402
-from hypothesis import HealthCheck, Phase, given, settings  # noqa: E402
+import numpy as np
+from hypothesis import HealthCheck, Phase, given, settings
 
-from tests.fuzz import fuzz_targets as T  # noqa: E402
-from tests.fuzz import mutation as M  # noqa: E402
+from tests.fuzz import fuzz_targets as T
+from tests.fuzz import mutation as M
 
 
 def _targets():
@@ -108,7 +108,7 @@ def run_decoder(name, make, strat, meth, gen, n_mut: int, n_hyp: int, seed: int)
 
         try:
             given(strat())(cfg(body))()
-        except Exception as exc:  # noqa: BLE001 - hypothesis re-raises the decoder's failure
+        except Exception as exc:
             raise Crash("hypothesis", seen[0] if seen else None, exc) from exc
     t_hyp = time.perf_counter() - t0
     cases = gen(np.random.default_rng(np.random.SeedSequence([seed, sum(map(ord, name))])))
@@ -118,7 +118,7 @@ def run_decoder(name, make, strat, meth, gen, n_mut: int, n_hyp: int, seed: int)
         c = next(cases)
         try:
             fn(c)
-        except Exception as exc:  # noqa: BLE001 - a crash: report it with its input
+        except Exception as exc:
             raise Crash("mutation", c, exc) from exc
     t_mut = time.perf_counter() - t1
     rej = Counter(hyp.rejects()) + Counter(mut.rejects())

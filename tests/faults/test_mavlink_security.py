@@ -111,3 +111,248 @@ def test_check_refuses_unsigned_command_without_install():
     assert m.command == 420 and m.get_signed()
     off = CommandAuthenticator(None)
     assert len(off.feed(unsigned)) == 1 and off.accepted == {"signing_off:COMMAND_LONG": 1}
+
+
+# ------------------------------------------------------------------ pymavlink's record-before-verify
+
+def _forged(sysid: int, compid: int, timestamp: int, link_id: int = 0) -> bytes:
+    """A COMMAND_LONG from (sysid, compid) with a signature block of garbage (no key needed)."""
+    s = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    s.signing.secret_key, s.signing.sign_outgoing = b"\x00" * 32, True
+    s.signing.link_id, s.signing.timestamp = link_id, timestamp
+    buf = bytearray(s.command_long_encode(1, 1, 420, 0, 4, 1, 0, 0, 0, 0, 0).pack(s))
+    buf[-6:] = b"forged"
+    return bytes(buf)
+
+
+def _signed_cmd(key: bytes, sysid: int = 255, compid: int = 190) -> bytes:
+    s = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    s.signing.secret_key, s.signing.sign_outgoing = key, True
+    s.signing.timestamp = signing_timestamp()
+    return s.command_long_encode(1, 1, 420, 0, 4, 1, 0, 0, 0, 0, 0).pack(s)
+
+
+def _sig_block(m) -> bool:
+    """The frame carries a signature (MAVLink 2 incompat flag 0x01; a reader without the key
+    cannot verify it, so ``get_signed()`` is False there)."""
+    buf = m.get_msgbuf()
+    return buf[0] == 0xFD and bool(buf[2] & 0x01)
+
+
+def _parse(rx, data: bytes) -> list:
+    return [m for m in (rx.parse_buffer(data) or []) if m.get_type() == "COMMAND_LONG"]
+
+
+def test_one_forged_frame_cannot_lock_the_gcs_out():
+    key = passphrase_to_key("archytas-bench")
+    forged = _forged(255, 190, (1 << 48) - 1)  # the GCS's stream key, the largest timestamp
+    # REFERENCE (the hazard): pymavlink 2.4.50 records the stream timestamp before it checks the
+    # signature, so after one forged frame the genuine GCS's commands count as replays
+    plain = mav.MAVLink(None)
+    plain.robust_parsing = True
+    plain.signing.secret_key = key
+    assert _parse(plain, forged) == []
+    assert _parse(plain, _signed_cmd(key)) == []  # locked out
+    # GIVEN the authenticator's own parser (hardened): the genuine command is still accepted
+    auth = CommandAuthenticator(key)
+    assert auth.feed(forged) == [] and auth.refused == {"bad_signature:COMMAND_LONG": 1}
+    (m,) = auth.feed(_signed_cmd(key))
+    assert m.command == 420
+    # AND a parser set up by hand with auth.allow_unsigned (as nav_computer.mavlink_out does):
+    # the first refusal hardens it and clears the poisoned stream
+    auth2 = CommandAuthenticator(key)
+    rx = mav.MAVLink(None)
+    rx.robust_parsing = True
+    rx.signing.secret_key, rx.signing.allow_unsigned_callback = key, auth2.allow_unsigned
+    rx.signing.timestamp = signing_timestamp()
+    assert _parse(rx, forged) == [] and auth2.refused == {"bad_signature:COMMAND_LONG": 1}
+    (m,) = _parse(rx, _signed_cmd(key))
+    assert m.get_signed() and m.command == 420
+    # AND replays are still refused (the stream's timestamp is kept once verified)
+    again = _signed_cmd(key)
+    assert len(_parse(rx, again)) == 1 and _parse(rx, again) == []
+
+
+def test_stream_table_is_bounded():
+    from archytas.mavlink_security import MAX_STREAMS, harden
+
+    key = passphrase_to_key("k")
+    rx = harden(mav.MAVLink(None))
+    rx.robust_parsing = True
+    rx.signing.secret_key = key
+    rx.signing.allow_unsigned_callback = lambda *_: False
+    # forged frames from 2000 distinct (system, component, link) keys add nothing
+    for k in range(2000):
+        _parse(rx, _forged(k % 250 + 1, k // 250 + 1, signing_timestamp(), link_id=k % 7))
+    assert rx.signing.stream_timestamps == {}
+    # genuinely signed frames from 2 x MAX_STREAMS senders: at most MAX_STREAMS remembered
+    n_ok = sum(len(_parse(rx, _signed_cmd(key, sysid=1 + k % 250, compid=1 + k // 250)))
+               for k in range(2 * MAX_STREAMS))
+    assert n_ok == 2 * MAX_STREAMS and len(rx.signing.stream_timestamps) == MAX_STREAMS
+
+
+# ------------------------------------------------------------------ GCS <-> nav computer, both signed
+
+def _nav(tmp_path, gcs_port: int, key: bytes | None, sink, extra: list[str] = ()):
+    from nav_computer.node import NavComputer
+    from nav_computer.output import TangentPlane
+    from tests.nav_process.nav_wiresim import FakeEstimator, WireSim, feed, scenario
+
+    sc = scenario()
+    pl = TangentPlane(sc.origin.lat_rad, sc.origin.lon_rad, sc.origin.alt_m)
+    nc = NavComputer(sc, "fake", tmp_path, estimator=FakeEstimator(pl.origin_ecef_m, pl.r_enu_ecef),
+                     signing_key=key, fault_sink=sink,
+                     mavlink_endpoints=[f"udpout:127.0.0.1:{gcs_port}", *extra])
+    feed(nc, WireSim(sc).wires(1.2))  # the nav computer speaks first (udpin learns its address)
+    return sc, nc
+
+
+def _until(cond, step, timeout_s: float = 5.0) -> bool:
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        step()
+        if cond():
+            return True
+    return False
+
+
+def test_gcs_and_nav_both_signed_inject_failure_accepted_rogues_refused_and_counted(tmp_path):
+    from ground_station.monitor import Monitor
+    from ground_station.telemetry import LiveState
+
+    key = passphrase_to_key("archytas-bench")
+    gcs_port = free_port(kind=2)
+    mon = Monitor(LiveState(None), gcs_port, tmp_path / "telemetry.tlog", signing_key=key)
+    sent: list[bytes] = []
+    _, nc = _nav(tmp_path, gcs_port, key, sent.append)
+    nav_port = nc.mav.endpoints[0].sock.getsockname()[1]
+    rogue, wrong = _gcs(nav_port, None, 254), _gcs(nav_port, passphrase_to_key("nope"), 253)
+    try:
+        def step():
+            nc.mav.poll()
+            mon.poll(0.02)
+
+        assert _until(lambda: mon.link.received > 0, step)
+        # GIVEN both ends signed; WHEN the GCS sends INJECT_FAILURE(GPS, OFF, 1), signed
+        mon.inject_failure(mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_OFF, 1)
+        # THEN COMMAND_ACK(420, ACCEPTED) reaches the GCS and the fault is forwarded
+        assert _until(lambda: mon.acks, step)
+        assert mon.acks == [(420, mav.MAV_RESULT_ACCEPTED)] and len(sent) == 1
+        # WHEN an unsigned GCS and one with the wrong key send the same command to the nav port
+        _cmd(rogue, mav.MAV_CMD_INJECT_FAILURE, mav.FAILURE_UNIT_SENSOR_GPS)
+        _cmd(wrong, mav.MAV_CMD_INJECT_FAILURE, mav.FAILURE_UNIT_SENSOR_GPS)
+        refused = lambda: nc.mav.auth.refused
+        assert _until(lambda: refused().get("unsigned:COMMAND_LONG") == 1
+                      and refused().get("bad_signature:COMMAND_LONG") == 1, step)
+        # THEN neither is executed (nothing forwarded) and, as built, neither is answered
+        # (pymavlink drops them in the parser; see the answer_refused test for DENIED)
+        _until(lambda: False, step, timeout_s=0.3)
+        assert len(sent) == 1 and mon.acks == [(420, mav.MAV_RESULT_ACCEPTED)]
+        assert nc.report()["mavlink_auth"]["refused_total"] == 2
+        # AND everything the nav computer sent was signed: the GCS refused nothing of it
+        rep = mon.report()
+        assert rep["signing"]["signing"] is True and rep["signing"]["refused"] == {}
+        assert rep["signing"]["signed_received"] == rep["messages"] > 0
+        # WHEN a rogue sends the GCS telemetry, unsigned and wrongly signed
+        spoof_u, spoof_w = _gcs(gcs_port, None, 7), _gcs(gcs_port, passphrase_to_key("nope"), 7)
+        try:
+            spoof_u.mav.heartbeat_send(mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_GENERIC, 0, 0, 4)
+            spoof_w.mav.global_position_int_send(0, 0, 0, 0, 0, 0, 0, 0, 0)
+            assert _until(lambda: mon.signing.refusals() == 2, lambda: mon.poll(0.02))
+            # THEN both are dropped before the dashboard and the tlog, counted by reason
+            assert mon.signing.refused == {"unsigned:HEARTBEAT": 1, "bad_signature:GLOBAL_POSITION_INT": 1}
+            assert mon.report()["signing"]["unsigned"] == 1 and mon.report()["signing"]["bad_signature"] == 1
+            assert (7, 190) not in mon.link.components  # never accounted as link traffic
+        finally:
+            spoof_u.close()
+            spoof_w.close()
+    finally:
+        for c in (rogue, wrong):
+            c.close()
+        nc.close()
+        mon.close()
+    # AND the tlog holds only the nav computer's (signed) packets
+    from pymavlink import mavutil
+
+    rd = mavutil.mavlink_connection(str(tmp_path / "telemetry.tlog"), dialect="common")
+    rd.mav = mav.MAVLink(None)
+    got = []
+    while (m := rd.recv_match()) is not None:
+        got.append(m)
+    assert got and {m.get_srcSystem() for m in got} == {1} and all(_sig_block(m) for m in got)
+
+
+def test_answer_refused_option_acks_denied(tmp_path):
+    """The one-line nav-side option (``CommandAuthenticator(key, answer_refused=True)`` in
+    MavlinkOut): refused commands are answered COMMAND_ACK DENIED (docs/faults.md section 2),
+    still counted by reason and never executed."""
+    key = passphrase_to_key("archytas-bench")
+    gcs_port = free_port(kind=2)
+    gcs = mavlink2_connection(f"udpin:127.0.0.1:{gcs_port}", 255, 190)
+    sent: list[bytes] = []
+    _, nc = _nav(tmp_path, gcs_port, key, sent.append)
+    auth = CommandAuthenticator(key, answer_refused=True)
+    nc.mav.auth = auth
+    nc.mav._rx.signing.allow_unsigned_callback = auth.allow_unsigned
+    acks: list = []
+    try:
+        assert _until(lambda: gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.05) is not None,
+                      nc.mav.poll)
+
+        def step():
+            nc.mav.poll()
+            m = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.02)
+            if m is not None:
+                acks.append((m.result, _sig_block(m)))  # the GCS holds no key until the last
+
+        # the answers go to the GCS port (the nav computer's peer), whoever asked
+        nav_port = nc.mav.endpoints[0].sock.getsockname()[1]
+        rogue, wrong = _gcs(nav_port, None, 254), _gcs(nav_port, passphrase_to_key("nope"), 253)
+        _cmd(rogue, mav.MAV_CMD_INJECT_FAILURE, mav.FAILURE_UNIT_SENSOR_GPS)  # unsigned
+        assert _until(lambda: len(acks) == 1, step)
+        _cmd(wrong, mav.MAV_CMD_INJECT_FAILURE, mav.FAILURE_UNIT_SENSOR_GPS)
+        assert _until(lambda: len(acks) == 2, step)
+        rogue.close()
+        wrong.close()
+        gcs.setup_signing(key, sign_outgoing=True)
+        gcs.mav.command_long_send(1, 1, 420, 0, mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_OFF, 1, 0, 0, 0, 0)
+        assert _until(lambda: len(acks) == 3, step)
+        assert acks == [(mav.MAV_RESULT_DENIED, True), (mav.MAV_RESULT_DENIED, True), (mav.MAV_RESULT_ACCEPTED, True)]
+        assert auth.refused == {"unsigned:COMMAND_LONG": 1, "bad_signature:COMMAND_LONG": 1} and len(sent) == 1
+    finally:
+        gcs.close()
+        nc.close()
+
+
+def test_fault_cli_sends_signed_inject_failure(tmp_path, monkeypatch, capsys):
+    import threading
+
+    from emulators.fault_injector import EXIT_NO_ROUTER, EXIT_OK, cli
+
+    key = passphrase_to_key("archytas-bench")
+    gcs_port, cli_port = free_port(kind=2), free_port(kind=2)
+    sent: list[bytes] = []
+    _, nc = _nav(tmp_path, gcs_port, key, sent.append, extra=[f"udpin:127.0.0.1:{cli_port}"])
+    try:
+        def run(passphrase: str) -> int:
+            monkeypatch.setenv("ARCHYTAS_MAVLINK_KEY", passphrase)
+            out: list[int] = []
+            th = threading.Thread(target=lambda: out.append(cli(
+                ["mavlink", "gps", "off", "1", "--send", f"udpout:127.0.0.1:{cli_port}", "--timeout", "1.5"])))
+            th.start()
+            while th.is_alive():
+                nc.mav.poll()
+                th.join(0.01)
+            return out[0]
+
+        # GIVEN the nav computer listening on a second endpoint; WHEN the CLI sends, signed
+        assert run("archytas-bench") == EXIT_OK
+        assert "MAV_RESULT_ACCEPTED" in capsys.readouterr().out and len(sent) == 1
+        # AND with the wrong key: no answer (refused in the parser), counted, nothing forwarded
+        assert run("wrong-key") == EXIT_NO_ROUTER
+        assert "no COMMAND_ACK" in capsys.readouterr().err
+        assert nc.mav.auth.refused == {"bad_signature:COMMAND_LONG": 1} and len(sent) == 1
+    finally:
+        nc.close()
