@@ -176,6 +176,17 @@ def scenario_text_cases():
     return st.builds(mutate_bytes, st.sampled_from(texts), OPS)
 
 
+def _section(msg: str) -> str:
+    """The scenario section a ConfigError names ("flight_plan.runway must be ..." ->
+    flight_plan; "fuzz.toml: unknown key(s) ..." -> top_level)."""
+    import re
+
+    if msg.startswith("fuzz.toml:"):
+        return "top_level"
+    m = re.match(r"[A-Za-z_]+", msg)
+    return m.group(0) if m else "other"
+
+
 class ScenarioTarget:
     """Only ConfigError may leave parse_scenario; the timeline reader refuses with FaultError."""
 
@@ -190,8 +201,8 @@ class ScenarioTarget:
             sc = parse_scenario(raw, "fuzz.toml")
             F.timeline_from_scenario(sc.faults)
         except ConfigError as exc:
-            self.rejected[type(exc).__name__] += 1
             assert str(exc)
+            self.rejected[f"{type(exc).__name__}:{_section(str(exc))}"] += 1
             return
         self.accepted += 1
 

@@ -132,11 +132,12 @@ def _make(name):
 
 # reasons that prove the mutations get past the integrity check into the parser (a random-bytes
 # fuzzer stops at the checksum): the bench's figures (seed 7) show each of them
-DEEP = {"ubx": {"inconsistent", "bad_length", "unknown"}, "rtcm3": {"bad_length", "unknown"},
+DEEP: dict[str, set[str]] = {"ubx": {"inconsistent", "bad_length", "unknown"}, "rtcm3": {"bad_length", "unknown"},
         "imu_can": {"out_of_range", "duplicate", "incomplete"},
         "mavlink_commands": {"unsigned:COMMAND_LONG", "bad_signature:COMMAND_LONG", "not_a_command"},
-        "fault_commands": {"bad_params", "bad_time", "bad_target"}, "scenario_dicts": {"ConfigError"},
-        "scenario_text": {"ConfigError", "not_toml"}}
+        "fault_commands": {"bad_params", "bad_time", "bad_target"},
+        "scenario_dicts": {"ConfigError:flight_plan", "ConfigError:nav", "FaultError:faults"},
+        "scenario_text": {"ConfigError:flight_plan", "not_toml"}}
 
 
 @pytest.mark.parametrize("name", sorted(M.CASES))
