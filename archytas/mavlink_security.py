@@ -10,6 +10,9 @@ Key: 32 bytes.  ``ARCHYTAS_MAVLINK_KEY`` holds 64 hex digits (the key itself) or
     msg = conn.recv_match(blocking=True, timeout=1)
     if msg is not None and auth.check(msg).accept: handle(msg)
     auth.stats()                               # refusals counted by reason and message type
+    CommandAuthenticator(key, answer_refused=True)  # let refused commands reach check() (-> DENIED)
+    SignedLink(key).install(gcs_conn)          # GCS end: sign, and refuse every unsigned message
+    harden(mav)                                # verify-before-record signature check (below)
 
 With signing on: outgoing messages are signed; of the incoming ones, PARAM_SET, COMMAND_LONG and
 COMMAND_INT (the commands: parameter sets, fault injection, other commands) are accepted only
