@@ -250,3 +250,36 @@ class StuckDetector:
         if frozen:
             self.epochs_stuck += 1
         return frozen
+
+
+class TrendMonitor:
+    """INS-vs-GNSS innovation trend: the mean of the last ``window`` position innovations (the
+    snapshot fixes' dx at the prior, epochs that passed the one-epoch test) against its own
+    covariance, T = m' (mean C / N)^-1 m, chi-square(3) when the innovations are white and zero
+    mean (a Kalman filter's innovation sequence is white: Mehra 1970).  A slow consistent offset
+    (a spoofer's drift) biases every epoch a little: each passes alone, their mean does not."""
+
+    def __init__(self, window: int) -> None:
+        self._dx: deque[np.ndarray] = deque(maxlen=window)
+        self._c: deque[np.ndarray] = deque(maxlen=window)
+        self.last_test = 0.0
+
+    def clear(self) -> None:
+        self._dx.clear()
+        self._c.clear()
+        self.last_test = 0.0
+
+    def add(self, dx_pos_m: np.ndarray, c_pos_m2: np.ndarray) -> float:
+        self._dx.append(np.asarray(dx_pos_m, float))
+        self._c.append(np.asarray(c_pos_m2, float))
+        n = len(self._dx)
+        if n < (self._dx.maxlen or 1):
+            self.last_test = 0.0
+            return 0.0
+        m = np.mean(self._dx, axis=0)
+        cm = np.mean(self._c, axis=0) / n
+        try:
+            self.last_test = float(m @ np.linalg.solve(cm, m))
+        except np.linalg.LinAlgError:
+            self.last_test = 0.0
+        return self.last_test

@@ -41,6 +41,7 @@ class EstimatorConfig:
     clock_jump_min_m: float = 1.0  # a significant common-mode innovation above this = clock jump
     gnss_reset_after_s: float = 5.0  # GNSS/INS position disagreement this long -> reset to GNSS
     # (PX4 EKF2: GPS fusion timeout, then reset to GPS; the spoofer's weak point, by design)
+    trend_window: int = 5  # epochs of the INS-vs-GNSS innovation trend (spoofing) test
     flag_hold_s: float = 3.0  # one-off events (clock reset, reset to GNSS) stay flagged this long
     # --- IMU grade (EKF process noise; complementary reported accuracy) -----------------------
     accel_noise_mps2_rthz: float = 1.0e-3  # velocity random walk [m/s/sqrt(s)]

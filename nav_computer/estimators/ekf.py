@@ -20,7 +20,7 @@ import numpy as np
 from nav_computer.estimators.config import EstimatorConfig
 from nav_computer.estimators.ekf_fuse import pseudorange_jacobian, scalar_update
 from nav_computer.estimators.ekf_predict import BA, BG, CLK, DRF, P_, TH, V_, CovariancePredictor, N
-from nav_computer.estimators.geometry import Tangent, ranges_los
+from nav_computer.estimators.geometry import Tangent, doppler_velocity, ranges_los
 from nav_computer.estimators.gnss_control import GnssControl
 from nav_computer.ins.earth import LocalLevelEarth
 from nav_computer.ins.quaternion import (
@@ -117,7 +117,7 @@ class EkfEstimator:
         sats, residual, pc, fuse = ctl.check_position(t, sats, ant, self._prefit(ant, sats),
                                                       self.p[np.ix_(_B4, _B4)])
         if not fuse and pc is not None and ctl.reset_due(t):
-            self._reset_to_gnss(pc)
+            self._reset_to_gnss(pc, doppler_velocity(sats, ant))
             ctl.note_gnss_reset(t)
             ctl.coast.fused(t)
             self._sats_used = tuple(sats.prns)
@@ -171,10 +171,11 @@ class EkfEstimator:
         self.p[:, CLK] = 0.0
         self.p[CLK, CLK] = 2.0 * fix_var_m2
 
-    def _reset_to_gnss(self, pc) -> None:
+    def _reset_to_gnss(self, pc, vel=None) -> None:
         """GNSS and INS disagreed for gnss_reset_after_s: position and clock to the snapshot fix
-        (its covariance, scaled by the a-posteriori variance factor), velocity uncertainty back to
-        the initial one so that the next epochs re-estimate it (PX4 EKF2's reset to GPS)."""
+        (its covariance, scaled by the a-posteriori variance factor), velocity to the Doppler fix
+        when there is one (else its uncertainty back to the initial one), cross-covariances of
+        both cleared (PX4 EKF2's reset to GPS position and velocity)."""
         e, n, u = self.ins.pos_enu_m
         self.ins.pos_enu_m = (e + float(pc.dx[0]), n + float(pc.dx[1]), u + float(pc.dx[2]))
         self.clock_m += float(pc.dx[3])
@@ -183,7 +184,11 @@ class EkfEstimator:
             p[idx, :] = 0.0
             p[:, idx] = 0.0
         p[np.ix_(_B4, _B4)] = pc.fix_cov
-        p[V_, V_] = np.eye(3) * self.cfg.init_vel_sigma_mps**2
+        if vel is not None:
+            self.ins.vel_enu_mps = tuple(float(v) for v in vel[0])
+            p[V_, V_] = vel[1] + np.eye(3) * 0.05  # + the lever arm's rotation rate, ~0.2 m/s
+        else:
+            p[V_, V_] = np.eye(3) * self.cfg.init_vel_sigma_mps**2
 
     def _inject(self, dx: np.ndarray) -> None:
         """Error-state reset (reset Jacobian ~ I for small dtheta)."""

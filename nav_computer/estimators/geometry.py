@@ -8,7 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from archytas.frames import ecef_to_enu_matrix, geodetic_to_ecef
+from nav_computer.estimators.hatch import L1_WAVELENGTH_M
 from nav_computer.types import GnssEpoch
+
+DOPPLER_SIGMA_MPS = 0.2  # range-rate 1-sigma assumed for the Doppler velocity fix (L1, 1 Hz)
 
 
 @dataclass(frozen=True)
@@ -20,11 +23,13 @@ class EpochSats:
     vel_enu_mps: np.ndarray  # (n, 3)
     pr_m: np.ndarray  # (n,) the pseudorange fused (smoothed when configured and present)
     sigma_m: np.ndarray  # (n,)
+    range_rate_mps: np.ndarray | None = None  # (n,) -lambda_L1 x Doppler (nan: none measured)
 
     def take(self, idx) -> EpochSats:
         idx = list(idx)
+        rr = None if self.range_rate_mps is None else self.range_rate_mps[idx]
         return EpochSats(tuple(self.prns[i] for i in idx), self.pos_enu_m[idx], self.vel_enu_mps[idx],
-                         self.pr_m[idx], self.sigma_m[idx])
+                         self.pr_m[idx], self.sigma_m[idx], rr)
 
 
 class Tangent:
@@ -64,7 +69,10 @@ class Tangent:
             dtype=float,
         )
         sig = np.maximum(np.array([s.sigma_m for s in sats], dtype=float), sigma_floor_m)
-        return EpochSats(tuple(s.prn for s in sats), pos, vel, pr, sig)
+        # u-blox doMes: + for an approaching satellite, so range rate = -lambda x Doppler
+        rr = np.array([-L1_WAVELENGTH_M * s.doppler_hz if s.doppler_hz is not None else np.nan
+                       for s in sats], dtype=float)
+        return EpochSats(tuple(s.prn for s in sats), pos, vel, pr, sig, rr)
 
 
 def ranges_los(p_enu_m: np.ndarray, sat_enu_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -129,3 +137,27 @@ def best_subset(los: np.ndarray, k: int) -> list[int]:
                 best_j, best_g = j, gd
         idx.pop(best_j)
     return idx
+
+
+def doppler_velocity(sats: EpochSats, rx_enu_m: np.ndarray,
+                     sigma_mps: float = DOPPLER_SIGMA_MPS) -> tuple[np.ndarray, np.ndarray] | None:
+    """Receiver velocity from the Doppler range rates (least squares, n >= 5 for a variance
+    factor): rate_i = e_i . (v_sat,i - v_rx) + drift, so rate_i - e_i . v_sat,i = [-e_i, 1] [v; d].
+    Returns (v_enu (3,), covariance (3, 3) scaled by the a-posteriori variance factor >= 1)."""
+    rr = sats.range_rate_mps
+    if rr is None:
+        return None
+    ok = np.isfinite(rr)
+    if int(ok.sum()) < 5:
+        return None
+    _, los = ranges_los(rx_enu_m, sats.pos_enu_m[ok])
+    g = design_matrix(los)
+    y = rr[ok] - np.einsum("ij,ij->i", los, sats.vel_enu_mps[ok])
+    try:
+        ninv = np.linalg.inv(g.T @ g)
+    except np.linalg.LinAlgError:
+        return None
+    x = ninv @ (g.T @ y)
+    res = y - g @ x
+    vf = max(1.0, float(res @ res) / (sigma_mps**2 * (len(y) - 4)))
+    return x[:3], ninv[:3, :3] * sigma_mps**2 * vf

@@ -28,6 +28,8 @@ from nav_computer.estimators.checks import (
     ExclusionList,
     PositionConsistency,
     RaimResult,
+    TrendMonitor,
+    chi2_threshold,
     position_consistency,
     raim_fde,
     solution_separation,
@@ -93,6 +95,11 @@ class GnssControl:
         self.last_gnss_reset_t_s: float | None = None
         self.inconsistent_since_t_s: float | None = None
         self.last_clock_jump_m = 0.0
+        self.trend = TrendMonitor(cfg.trend_window)
+        self._last_excluded: tuple[int, ...] = ()
+        self._trend_settle_until_t_s = -1.0e18
+        self.trend_alarms = 0
+        self.last_trend_alarm_t_s: float | None = None
 
     def set_config(self, cfg: EstimatorConfig) -> None:
         """New settings; the monitors keep their history (exclusions, NIS window, coasting)."""
@@ -100,6 +107,8 @@ class GnssControl:
         self.exclusions.hold_s = cfg.exclusion_hold_s
         self.coast.coast_after_s = cfg.coast_after_s
         self.consistency.resize(cfg.consistency_window)
+        if cfg.trend_window != self.trend._dx.maxlen:
+            self.trend = TrendMonitor(cfg.trend_window)
         self.init.min_sats = cfg.min_sats
 
     def sats_of(self, epoch: GnssEpoch) -> EpochSats:
@@ -107,9 +116,17 @@ class GnssControl:
         if self.last_epoch_t_s is not None and epoch.t_s > self.last_epoch_t_s:
             self.epoch_interval_s = min(epoch.t_s - self.last_epoch_t_s, 5.0)
         self.last_epoch_t_s = epoch.t_s
+        if epoch.differential != self.differential:
+            self._trend_restart(epoch.t_s)  # the error model changed (standalone <-> DGPS)
         self.differential = epoch.differential
         sats = self.tangent.epoch_sats(epoch, self.cfg.use_carrier_smoothing, self.cfg.pr_sigma_floor_m)
         keep = [i for i, p in enumerate(sats.prns) if not self.exclusions.is_excluded(p, epoch.t_s)]
+        excluded = self.exclusions.excluded(epoch.t_s)
+        if excluded != self._last_excluded:
+            # the satellite set changed under a fault: the state still carries what the fault did
+            # to it before the exclusion; the trend test starts again on the new set
+            self._last_excluded = excluded
+            self._trend_restart(epoch.t_s)
         return sats.take(keep)
 
     def raim(self, t_s: float, sats: EpochSats, ant_enu_m: np.ndarray, clock_m: float) -> EpochSats:
@@ -142,6 +159,7 @@ class GnssControl:
             self.clock_resets += 1
             self.last_clock_reset_t_s = t_s
             self.last_clock_jump_m = dclk
+            self._trend_restart(t_s)
             return pc
         return None
 
@@ -157,9 +175,16 @@ class GnssControl:
         g = design_matrix(los)
         p_fa = self.cfg.raim_p_false_alarm
         pc = position_consistency(g, prefit_m, sats.sigma_m, prior_cov4, p_fa)
+        if pc is not None and self.reset_due(t_s):
+            # disagreed for the timeout: reset now, even if the grown prior would now accept the
+            # offset (fusing a jump through coasting correlations would throw the velocity)
+            return sats, prefit_m, pc, False
         if pc is None or pc.pos_consistent:
             self.inconsistent_since_t_s = None
+            if pc is not None:
+                self._trend(t_s, pc, prior_cov4)
             return sats, prefit_m, pc, True
+        self.trend.clear()
         bad = solution_separation(g, prefit_m, sats.sigma_m, prior_cov4, p_fa)
         if bad is not None and len(sats.prns) - 1 >= max(4, self.cfg.min_sats):
             self.exclusions.exclude(sats.prns[bad], t_s)
@@ -173,14 +198,35 @@ class GnssControl:
             self.inconsistent_since_t_s = t_s
         return sats, prefit_m, pc, False
 
+    def _trend_restart(self, t_s: float) -> None:
+        """A change the state has to settle from (satellite set, standalone <-> DGPS, a clock or
+        GNSS reset): the trend window restarts after one window of settling, so that the
+        filter's own transient is not taken for a spoofer's drift."""
+        self.trend.clear()
+        self._trend_settle_until_t_s = t_s + self.cfg.trend_window * self.epoch_interval_s
+
+    def _trend(self, t_s: float, pc: PositionConsistency, prior_cov4: np.ndarray) -> None:
+        """The INS-vs-GNSS innovation trend (spoofing) test, on DGPS epochs only (standalone
+        errors are biases that drift over minutes: not zero-mean innovations)."""
+        if not self.differential or t_s < self._trend_settle_until_t_s - 1e-3:
+            self.trend.clear()
+            return
+        c = prior_cov4[:3, :3] + pc.fix_cov[:3, :3]
+        if self.trend.add(pc.dx[:3], c) > chi2_threshold(3, self.cfg.raim_p_false_alarm):
+            if not self._recent(self.last_trend_alarm_t_s, t_s):
+                self.trend_alarms += 1
+            self.last_trend_alarm_t_s = t_s
+
     def reset_due(self, t_s: float) -> bool:
         since = self.inconsistent_since_t_s
-        return since is not None and t_s - since >= self.cfg.gnss_reset_after_s - 1e-6
+        # half an epoch of tolerance: receiver time tags drift with the receiver clock (~us/s)
+        return since is not None and t_s - since >= self.cfg.gnss_reset_after_s - 0.5 * self.epoch_interval_s
 
     def note_gnss_reset(self, t_s: float) -> None:
         self.gnss_resets += 1
         self.last_gnss_reset_t_s = t_s
         self.inconsistent_since_t_s = None
+        self._trend_restart(t_s)
 
     def _recent(self, t_event: float | None, t_s: float) -> bool:
         return t_event is not None and 0.0 <= t_s - t_event < self.cfg.flag_hold_s
@@ -207,6 +253,8 @@ class GnssControl:
             f.add("clock_reset")
         if self._recent(self.last_gnss_reset_t_s, t_s):
             f.add("gnss_reset")
+        if self._recent(self.last_trend_alarm_t_s, t_s):
+            f.add("spoof_suspected")
         if not self.cfg.use_accelerometers:
             f.add("no_accelerometers")
         return f
