@@ -229,7 +229,23 @@ class NavComputer:
         self.horizon.push("rover", t_s, msg)
 
     def push_base(self, t_s: float, msg) -> None:
-        self.horizon.push("base", t_s + self.params.nav.base_latency_s, (t_s, msg))
+        if not self.horizon.push("base", t_s + self.params.nav.base_latency_s, (t_s, msg)):
+            self._late_base(t_s, msg)
+
+    def _late_base(self, t_s: float, msg) -> None:
+        """A base item behind the fusion horizon (delayed corrections): the corrections are a
+        table the rover epochs look up, not estimator state, so a late one is still used -- at
+        once, if newer than the table's (its age then shows the delay); counted as late."""
+        self.fusion["base_items_late_applied"] += 1
+        if isinstance(msg, RtcmObservations):
+            cur = self.dgps.corrections
+            if cur is None or t_s > cur.t_s:
+                self.dgps.on_base_obs(msg, t_s)
+                self.fusion["base_epochs"] += 1
+        elif isinstance(msg, StationPosition):
+            self.dgps.on_station(msg)
+        elif isinstance(msg, GpsEphemerisMsg):
+            self.dgps.on_ephemeris(msg)
 
     def set_sources_through(self, gps_s: float) -> None:
         """Lockstep: every GNSS source has published everything up to ``gps_s`` (horizon rule 6);
@@ -350,11 +366,19 @@ class NavComputer:
             if len(tr) < 4000:
                 tr.append([round(self._last_pred_t - self.start_gps_s, 3)]
                           + [float(x) for x in est.ba] + [float(x) for x in est.bg])
-        fused = self.fusion["innovations_fused"]
-        none_fused = fused == bw["fused"]  # the epoch's innovations all refused
-        bw["fused"] = fused
-        bad = none_fused or self._last_test_ratio > BIAS_WATCH_RATIO
-        bw["run"] = bw["run"] + 1 if bad else 0
+        fz = self.fusion
+        d_fused = fz["innovations_fused"] - bw["fused"]
+        d_rej = fz["innovations_rejected"] - bw.get("rejected", 0)
+        d_off = fz["pseudoranges_offered"] - bw.get("offered", 0)
+        bw["fused"], bw["rejected"], bw["offered"] = (fz["innovations_fused"], fz["innovations_rejected"],
+                                                      fz["pseudoranges_offered"])
+        # an IMU error shows on most ranges at once (a satellite fault on one: RAIM's business):
+        # the epoch refused whole, or at least half of its innovations rejected
+        bad = d_off > 0 and (d_fused == 0 or d_rej >= 0.5 * d_off)
+        # only against DGPS fixes: standalone innovations are large from the GNSS errors
+        # themselves (SA, broadcast orbits), not from the IMU (measured: inflating then
+        # worsened a later 30 s coast from 6.5 to 11.5 m)
+        bw["run"] = bw["run"] + 1 if bad and self._mode == "dgps" else 0
         cov = getattr(self.estimator, "cov", None)
         t = self._last_pred_t
         if (bw["run"] >= BIAS_WATCH_EPOCHS and hasattr(cov, "inflate_biases")
@@ -610,6 +634,8 @@ class NavComputer:
                 text = f"GNSS regained ({mode})"
             sev = SEVERITY_WARNING if mode in ("coasting", "standalone") else SEVERITY_NOTICE
             self._event(sol.t_s, f"mode:{old}->{mode}", text, sev)
+            if self.mav is not None:  # HEARTBEAT + SYS_STATUS at once, not at the next 1 Hz slot
+                self.mav.send_status_now(self.status)
         ex = set(sol.sats_excluded)
         for prn in sorted(ex - self._excluded):
             self.exclusions[f"G{prn:02d}"] += 1

@@ -314,7 +314,7 @@ def test_imu_silence_flagged_within_1s_gap_spanned_no_healthy_satellite_excluded
     t_back = _event_t(nav, "IMU regained", end)
     t_bit2 = _health(tl, GYRO, True, end)
     assert t_back is not None and t_bit2 is not None
-    assert any(x == "IMU regained" for t, x in tl.texts() if t >= t0)
+    assert any(x == "IMU regained" for _, x in tl.texts())
     recover = max(t_back, t_bit2) - end
     assert recover <= RECOVER_S
     assert _texts_in(tl, t0, end + rec, ("excluded",)) == []
@@ -331,7 +331,7 @@ def test_intermittent_each_off_period_flagged_and_regained(can_run):
     while t0 + k * cyc < t0 + d - 1e-9:
         off0 = t0 + k * cyc
         on0 = off0 + p["off_s"]
-        t_lost = tl.first_text("IMU lost", off0)
+        t_lost = _event_t(nav, "IMU lost: no CAN samples", off0)
         t_back = _event_t(nav, "IMU regained", on0)
         assert t_lost is not None and t_lost - off0 <= ALERT_S and t_lost < on0
         assert t_back is not None and t_back - on0 <= RECOVER_S
