@@ -40,6 +40,30 @@ def mavutil():
     return mu
 
 
+
+RCVBUF_BYTES = 4 << 20
+
+
+def _grow_receive_buffer(conn) -> int:
+    """Ask for a 4 MiB receive buffer on the GCS socket (the default 208 KiB overflows when this
+    process is descheduled while fast mode sends at several times real time: the kernel then
+    drops datagrams, ``Udp: RcvbufErrors``).  SO_RCVBUF is capped at ``net.core.rmem_max``;
+    as root SO_RCVBUFFORCE is tried first.  Returns the size the kernel granted (bytes)."""
+    import socket
+
+    sock = getattr(conn, "port", None)
+    if not isinstance(sock, socket.socket):
+        return 0
+    for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if opt is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, opt, RCVBUF_BYTES)
+            break
+        except OSError:
+            continue
+    return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
+
 class TlogWriter:
     """``.tlog``: per packet an 8-byte big-endian UNIX time in microseconds then the raw packet."""
 
@@ -85,6 +109,7 @@ class Monitor:
                                             mu.mavlink.MAV_COMP_ID_MISSIONPLANNER)
             self.signing = SignedLink(signing_key)
             self.signing.install(self.conn)
+        self.rcvbuf_bytes = _grow_receive_buffer(self.conn)
         self.acks: list[tuple[int, int]] = []  # COMMAND_ACK (command, result), in arrival order
         self.commands_sent = 0
         self.state = state
@@ -155,6 +180,7 @@ class Monitor:
             "link_loss_pct": s["loss_pct"],
             "heartbeats_received": s["heartbeats"],
             "heartbeats_sent": self.heartbeats_sent,
+            "rcvbuf_bytes": self.rcvbuf_bytes,
             "heartbeat_timeouts": s["heartbeat_timeouts"],
             "tlog_packets": self.tlog.packets if self.tlog else 0,
             "tlog_bytes": self.tlog.bytes if self.tlog else 0,
