@@ -634,8 +634,6 @@ class NavComputer:
                 text = f"GNSS regained ({mode})"
             sev = SEVERITY_WARNING if mode in ("coasting", "standalone") else SEVERITY_NOTICE
             self._event(sol.t_s, f"mode:{old}->{mode}", text, sev)
-            if self.mav is not None:  # HEARTBEAT + SYS_STATUS at once, not at the next 1 Hz slot
-                self.mav.send_status_now(self.status)
         ex = set(sol.sats_excluded)
         for prn in sorted(ex - self._excluded):
             self.exclusions[f"G{prn:02d}"] += 1
