@@ -32,7 +32,6 @@ from nav_computer.ins.quaternion import (
 )
 from nav_computer.types import GnssEpoch, ImuSample, InnovationRecord, NavSolution
 
-
 _B4 = [0, 1, 2, CLK]  # position (ENU) and clock: the snapshot fix's states
 
 
