@@ -312,7 +312,7 @@ class MavlinkOut:
                  leap_s: int = DEFAULT_LEAP_S, signing_key: bytes | None = None,
                  on_command: Callable[[object], int] | None = None,
                  vibration_rate_hz: float = 2.0):
-        from archytas.mavlink_security import CommandAuthenticator, signing_timestamp
+        from archytas.mavlink_security import CommandAuthenticator, harden, signing_timestamp
 
         self.endpoints = [UdpEndpoint(s) for s in endpoints]
         self._writer = _Writer(self.endpoints)
@@ -321,9 +321,11 @@ class MavlinkOut:
         self._rx.robust_parsing = True
         # MAVLink 2 signing (archytas.mavlink_security): with a key everything sent is signed and
         # PARAM_SET / COMMAND_LONG / COMMAND_INT are accepted only with a valid signature
-        # (pymavlink drops the others through ``allow_unsigned_callback``; counted in ``auth``)
-        self.auth = CommandAuthenticator(signing_key)
+        # (the others reach ``check()`` only to be answered COMMAND_ACK DENIED -- MAVLink's
+        # answer to a refused command -- and are counted in ``auth``; never executed)
+        self.auth = CommandAuthenticator(signing_key, answer_refused=True)
         if signing_key is not None:
+            harden(self._rx)  # pymavlink 2.4.50 records a forged timestamp before checking it
             for m in (self.mav, self._rx):
                 m.signing.secret_key = signing_key
                 m.signing.link_id = 0

@@ -246,10 +246,12 @@ def test_gcs_and_nav_both_signed_inject_failure_accepted_rogues_refused_and_coun
         refused = lambda: nc.mav.auth.refused
         assert _until(lambda: refused().get("unsigned:COMMAND_LONG") == 1
                       and refused().get("bad_signature:COMMAND_LONG") == 1, step)
-        # THEN neither is executed (nothing forwarded) and, as built, neither is answered
-        # (pymavlink drops them in the parser; see the answer_refused test for DENIED)
-        _until(lambda: False, step, timeout_s=0.3)
-        assert len(sent) == 1 and mon.acks == [(420, mav.MAV_RESULT_ACCEPTED)]
+        # THEN neither is executed (nothing forwarded); each is answered COMMAND_ACK DENIED on
+        # the link (MavlinkOut answers a refused command; the GCS on the link sees the answers)
+        _until(lambda: len(mon.acks) == 3, step)
+        assert len(sent) == 1
+        assert mon.acks == [(420, mav.MAV_RESULT_ACCEPTED), (420, mav.MAV_RESULT_DENIED),
+                            (420, mav.MAV_RESULT_DENIED)]
         assert nc.report()["mavlink_auth"]["refused_total"] == 2
         # AND everything the nav computer sent was signed: the GCS refused nothing of it
         rep = mon.report()

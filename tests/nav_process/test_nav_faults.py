@@ -101,7 +101,7 @@ def test_inject_failure_accepted_forwarded_and_acked(gcs_pair):
     assert rep["fault_commands"]["result_0"] == 1 and rep["mavlink_auth"]["signing"] is False
 
 
-def test_signing_refuses_unsigned_and_wrongly_signed_commands(gcs_pair):
+def test_signing_denies_unsigned_and_wrongly_signed_commands(gcs_pair):
     make, gcs = gcs_pair
     key = passphrase_to_key("archytas-test")
     sent: list[bytes] = []
@@ -111,11 +111,16 @@ def test_signing_refuses_unsigned_and_wrongly_signed_commands(gcs_pair):
     before = nc.params.get(pid)
     inj = (lambda: gcs.mav.command_long_send(1, 1, 420, 0, mav2.FAILURE_UNIT_SENSOR_GPS,
                                              mav2.FAILURE_TYPE_OFF, 1, 0, 0, 0, 0))
-    assert _exchange(nc, gcs, inj, "COMMAND_ACK", timeout_s=0.5) is None  # dropped
+    # THEN each is answered COMMAND_ACK DENIED (MAVLink common.xml: MAV_RESULT_DENIED) and not run
+    ack = _exchange(nc, gcs, inj, "COMMAND_ACK")
+    assert ack is not None and ack.result == mav2.MAV_RESULT_DENIED
     gcs.mav.param_set_send(1, 1, pid.encode(), before + 1.0, mav2.MAV_PARAM_TYPE_REAL32)
     # AND a command signed with the wrong key
+    # (answered DENIED too, but signed with the real key the rogue cannot verify: counted here)
     gcs.setup_signing(passphrase_to_key("not-the-key"), sign_outgoing=True)
-    assert _exchange(nc, gcs, inj, "COMMAND_ACK", timeout_s=0.5) is None
+    acks_before = nc.mav.counts.get("COMMAND_ACK", 0)
+    _exchange(nc, gcs, inj, "COMMAND_ACK", timeout_s=0.5)
+    assert nc.mav.counts.get("COMMAND_ACK", 0) == acks_before + 1
     # THEN nothing was done, each refusal counted by reason
     assert nc.params.get(pid) == before and sent == []
     refused = nc.report()["mavlink_auth"]["refused"]
