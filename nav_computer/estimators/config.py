@@ -43,6 +43,12 @@ class EstimatorConfig:
     # (PX4 EKF2: GPS fusion timeout, then reset to GPS; the spoofer's weak point, by design)
     trend_window: int = 5  # epochs of the INS-vs-GNSS innovation trend (spoofing) test
     flag_hold_s: float = 3.0  # one-off events (clock reset, reset to GNSS) stay flagged this long
+    # Doppler (pseudorange-rate) velocity fusion (EKF): the snapshot velocity fix of the range
+    # rates (drift a nuisance), 1-sigma per range rate (u-blox M8 0.05-0.1 Hz ~ 0.01-0.02 m/s,
+    # x 2.5-5 for the antenna's lever-arm motion and receiver dynamics)
+    use_doppler: bool = True
+    doppler_sigma_mps: float = 0.05
+    ins_error_hold_s: float = 5.0  # after an INS error is seen, GNSS/INS disagreement = INS's
     # --- IMU grade (EKF process noise; complementary reported accuracy) -----------------------
     accel_noise_mps2_rthz: float = 1.0e-3  # velocity random walk [m/s/sqrt(s)]
     gyro_noise_radps_rthz: float = 3.0e-5  # angle random walk [rad/sqrt(s)] (~0.1 deg/sqrt(h))

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from nav_computer.estimators.config import EstimatorConfig
-from nav_computer.estimators.ekf_fuse import pseudorange_jacobian, scalar_update
+from nav_computer.estimators.ekf_fuse import pseudorange_jacobian, scalar_update, velocity_update
 from nav_computer.estimators.ekf_predict import BA, BG, CLK, DRF, P_, TH, V_, CovariancePredictor, N
 from nav_computer.estimators.geometry import Tangent, doppler_velocity, ranges_los
 from nav_computer.estimators.gnss_control import GnssControl
@@ -32,7 +32,11 @@ from nav_computer.ins.quaternion import (
 )
 from nav_computer.types import GnssEpoch, ImuSample, InnovationRecord, NavSolution
 
-_B4 = [0, 1, 2, CLK]  # position (ENU) and clock: the snapshot fix's states
+_B4 = [0, 1, 2, CLK]
+# caps of the INS-error covariance inflation (``EkfEstimator._inflate_ins``): 1-sigma added
+INS_INFLATE_ACCEL_MPS2 = 1.0
+INS_INFLATE_TILT_RAD = 0.05
+INS_INFLATE_GYRO_RADPS = 0.02  # position (ENU) and clock: the snapshot fix's states
 
 
 def _floats3(v) -> list[float]:
@@ -61,6 +65,7 @@ class EkfEstimator:
         self._initialised = False
         self._t_s: float | None = None
         self._sats_used: tuple[int, ...] = ()
+        self._w_body = (0.0, 0.0, 0.0)  # the last bias-corrected angular rate (lever-arm velocity)
 
     def set_config(self, config: EstimatorConfig) -> None:
         """PARAM_SET: gate, noise densities, integrity settings, lever arm from the next step on
@@ -82,6 +87,7 @@ class EkfEstimator:
         ba, bg = self.ba, self.bg
         gx, gy, gz = _floats3(imu.gyro_body_radps)
         w = (gx - bg[0], gy - bg[1], gz - bg[2])
+        self._w_body = w
         if self.cfg.use_accelerometers:
             ax, ay, az = _floats3(imu.accel_body_mps2)
             f = (ax - ba[0], ay - ba[1], az - ba[2])
@@ -112,9 +118,19 @@ class EkfEstimator:
         jump = ctl.clock_jump(t, sats, ant, self._prefit(ant, sats), self.p[np.ix_(_B4, _B4)])
         if jump is not None:
             self._reset_clock(float(jump.dx[3]), float(jump.fix_cov[3, 3]))
+        # Doppler velocity vs the INS (gnss_control.doppler): an INS error (growing velocity
+        # disagreement) raises the velocity / position / bias uncertainty before anything else,
+        # so that neither RAIM nor the position test blames the satellites for it
+        v_ant = np.array(self.ins.vel_enu_mps) + c @ np.cross(np.array(self._w_body), self.lever_body_m)
+        dop, dv, ins_error = ctl.doppler(t, sats, ant, v_ant, self.p[V_, V_])
+        if ins_error:
+            self._inflate_ins(dv, ctl.epoch_interval_s)
         sats = ctl.raim(t, sats, ant, self.clock_m)
         sats, residual, pc, fuse = ctl.check_position(t, sats, ant, self._prefit(ant, sats),
                                                       self.p[np.ix_(_B4, _B4)])
+        if fuse and ctl.pos_inflate_m is not None:
+            d = ctl.pos_inflate_m
+            self.p[P_, P_] += np.eye(3) * float(d @ d)
         if not fuse and pc is not None and ctl.reset_due(t):
             self._reset_to_gnss(pc, doppler_velocity(sats, ant))
             ctl.note_gnss_reset(t)
@@ -133,6 +149,9 @@ class EkfEstimator:
         used: list[int] = []
         rejected: list[int] = []
         nis_sum = 0.0
+        if fuse and dv is not None:
+            p, dx, _, _ = velocity_update(p, dx, dv, dop.cov)
+            ctl.doppler_fused += 1
         for i, prn in enumerate(sats.prns):
             h = pseudorange_jacobian(pos, c, self.lever_body_m, sats.pos_enu_m[i])
             r = float(sats.sigma_m[i] ** 2) * r_scale
@@ -160,6 +179,25 @@ class EkfEstimator:
         """z - h(x_nominal) of every satellite (pseudorange minus range minus clock)."""
         rng, _ = ranges_los(ant, sats.pos_enu_m)
         return sats.pr_m - rng - self.clock_m
+
+    def _inflate_ins(self, dv_mps: np.ndarray, interval_s: float) -> None:
+        """The INS velocity disagrees with Doppler by ``dv`` and the disagreement grows: an IMU
+        error the bias states were too sure to learn.  Add to the variances what could have made
+        it within one epoch interval T (PX4 EKF2's covariance inflation / bias uncertainty raise):
+        velocity |dv|^2, position (|dv| T)^2, accelerometer bias (|dv| / T)^2, tilt
+        (|dv| / (g T))^2 and gyro bias (tilt / T)^2, the last two capped (INS_INFLATE_*)."""
+        t = max(interval_s, 0.2)
+        a = float(np.linalg.norm(dv_mps))
+        p = self.p
+        for k in range(3):
+            p[3 + k, 3 + k] += a * a
+            p[k, k] += (a * t) ** 2
+            p[9 + k, 9 + k] += min(a / t, INS_INFLATE_ACCEL_MPS2) ** 2
+        tilt = min(a / (9.81 * t), INS_INFLATE_TILT_RAD)
+        for k in (6, 7):
+            p[k, k] += tilt * tilt
+        for k in range(3):
+            p[12 + k, 12 + k] += min(tilt / t, INS_INFLATE_GYRO_RADPS) ** 2
 
     def _reset_clock(self, jump_m: float, fix_var_m2: float) -> None:
         """A receiver clock jump: the clock state moves by the snapshot fix's clock part, its

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from nav_computer.estimators.checks import test_ratio
-from nav_computer.estimators.ekf_predict import CLK, P_, TH, N
+from nav_computer.estimators.ekf_predict import CLK, P_, TH, V_, N
 
 
 def pseudorange_h(p_enu: np.ndarray, c_body_to_enu: np.ndarray, lever_body: np.ndarray,
@@ -54,3 +54,17 @@ def scalar_update(p: np.ndarray, dx: np.ndarray, h: np.ndarray, residual: float,
     ikh = np.eye(N) - np.outer(k, h)
     p = ikh @ p @ ikh.T + r * np.outer(k, k)  # P = (I-KH)P(I-KH)' + KRK'
     return 0.5 * (p + p.T), dx, nu, s, ratio, True
+
+
+def velocity_update(p: np.ndarray, dx: np.ndarray, residual3: np.ndarray, r3: np.ndarray):
+    """One vector update with the Doppler velocity fix (z = v_ant, H = [0 I 0 ...] on the
+    velocity error; the lever arm's rotation term is in the residual, its attitude Jacobian
+    neglected).  Joseph form.  Returns (P, dx, innovation (3,), innovation covariance (3, 3))."""
+    nu = residual3 - dx[V_]
+    s = p[V_, V_] + r3
+    k = np.linalg.solve(s, p[V_, :]).T  # P H' S^-1  (S symmetric)
+    dx = dx + k @ nu
+    ikh = np.eye(N)
+    ikh[:, V_] -= k
+    p = ikh @ p @ ikh.T + k @ r3 @ k.T
+    return 0.5 * (p + p.T), dx, nu, s

@@ -161,3 +161,51 @@ def doppler_velocity(sats: EpochSats, rx_enu_m: np.ndarray,
     res = y - g @ x
     vf = max(1.0, float(res @ res) / (sigma_mps**2 * (len(y) - 4)))
     return x[:3], ninv[:3, :3] * sigma_mps**2 * vf
+
+
+@dataclass(frozen=True)
+class DopplerFix:
+    vel_enu_mps: np.ndarray  # (3,) antenna velocity
+    cov: np.ndarray  # (3, 3), scaled by the a-posteriori variance factor (>= 1)
+    variance_factor: float
+    excluded: tuple[int, ...]  # PRNs left out by the one-step FDE
+
+
+def doppler_fix(sats: EpochSats, rx_enu_m: np.ndarray, sigma_mps: float,
+                p_false_alarm: float) -> DopplerFix | None:
+    """The receiver velocity from the range rates (``doppler_velocity``'s model, drift a
+    nuisance), with one-step residual FDE (a satellite clock ramp moves one range rate): the
+    weighted residual sum above chi-square(n - 4, 1 - P_fa) -> the largest normalised residual
+    (w-test) left out once (n >= 6); still failing -> None (not used).  n >= 5."""
+    from nav_computer.estimators.checks import chi2_threshold
+
+    rr = sats.range_rate_mps
+    if rr is None:
+        return None
+    ok = np.flatnonzero(np.isfinite(rr))
+    if len(ok) < 5:
+        return None
+    _, los_all = ranges_los(rx_enu_m, sats.pos_enu_m)
+    y_all = rr - np.einsum("ij,ij->i", los_all, sats.vel_enu_mps)
+    g_all = design_matrix(los_all)
+    idx = list(ok)
+    excluded: list[int] = []
+    while True:
+        g, y = g_all[idx], y_all[idx]
+        try:
+            ninv = np.linalg.inv(g.T @ g)
+        except np.linalg.LinAlgError:
+            return None
+        x = ninv @ (g.T @ y)
+        res = y - g @ x
+        n = len(idx)
+        wssr = float(res @ res) / sigma_mps**2
+        if wssr <= chi2_threshold(n - 4, p_false_alarm):
+            vf = max(1.0, wssr / (n - 4))
+            return DopplerFix(x[:3], ninv[:3, :3] * sigma_mps**2 * vf, vf, tuple(excluded))
+        if excluded or n < 6:
+            return None
+        q = np.eye(n) - g @ ninv @ g.T
+        wt = np.abs(res) / np.sqrt(np.maximum(np.diag(q), 1e-12))
+        j = int(np.argmax(wt))
+        excluded.append(sats.prns[idx.pop(j)])

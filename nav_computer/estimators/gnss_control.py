@@ -36,13 +36,20 @@ from nav_computer.estimators.checks import (
 )
 from nav_computer.estimators.config import EstimatorConfig
 from nav_computer.estimators.geometry import (
+    DopplerFix,
     EpochSats,
+    doppler_fix,
     Tangent,
     design_matrix,
     ranges_los,
     snapshot_fix,
 )
 from nav_computer.types import GnssEpoch
+
+
+# the Doppler fix is used only when its range rates agree to within this a-posteriori variance
+# factor (SA's dither moves each range rate differently by ~0.1-0.5 m/s: measured factors >> 3)
+DOPPLER_MAX_VARIANCE_FACTOR = 3.0
 
 
 @dataclass(frozen=True)
@@ -100,6 +107,12 @@ class GnssControl:
         self._trend_settle_until_t_s = -1.0e18
         self.trend_alarms = 0
         self.last_trend_alarm_t_s: float | None = None
+        # Doppler vs INS velocity (``doppler``): the last epoch's (t, innovation, fix covariance)
+        self._dv_last: tuple[float, np.ndarray, np.ndarray, bool] | None = None
+        self.ins_errors = 0
+        self.last_ins_error_t_s: float | None = None
+        self.doppler_fused = 0
+        self.pos_inflate_m: np.ndarray | None = None  # set by check_position for the estimator
 
     def set_config(self, cfg: EstimatorConfig) -> None:
         """New settings; the monitors keep their history (exclusions, NIS window, coasting)."""
@@ -163,6 +176,51 @@ class GnssControl:
             return pc
         return None
 
+    def doppler(self, t_s: float, sats: EpochSats, ant_enu_m: np.ndarray, v_ant_prior: np.ndarray,
+                p_vv: np.ndarray) -> tuple[DopplerFix | None, np.ndarray | None, bool]:
+        """The Doppler velocity fix against the prior: (fix, innovation, INS error?).  The fix
+        is fused when consistent with the prior (chi-square(3) at P_fa); when not, the INS
+        velocity is judged wrong (an IMU bias step: the error GROWS epoch to epoch) when the
+        disagreement grew significantly since the previous epoch -- a GNSS velocity step (a
+        spoofer's onset) is a step, constant from one epoch to the next, and is not fused.
+        Returns innovation None when the fix must not be fused."""
+        if not self.cfg.use_doppler:
+            return None, None, False
+        fix = doppler_fix(sats, ant_enu_m, self.cfg.doppler_sigma_mps, self.cfg.raim_p_false_alarm)
+        last = self._dv_last
+        if fix is not None and fix.variance_factor > DOPPLER_MAX_VARIANCE_FACTOR:
+            fix = None  # range rates noisier than modelled (SA dither): not a velocity to trust
+        if fix is None:
+            self._dv_last = None
+            return None, None, False
+        dv = fix.vel_enu_mps - v_ant_prior
+        thr = chi2_threshold(3, self.cfg.raim_p_false_alarm)
+        try:
+            nis = float(dv @ np.linalg.solve(p_vv + fix.cov, dv))
+        except np.linalg.LinAlgError:
+            nis = 0.0
+        self._dv_last = (t_s, dv, fix.cov, nis > thr)
+        if nis <= thr:
+            return fix, dv, False
+        # a step (GNSS) and a ramp (INS) look alike at their first epoch: judged at the second
+        # consecutive inconsistent epoch, on the change between the two
+        if last is None or not last[3] or t_s - last[0] > 1.5 * self.epoch_interval_s:
+            return fix, None, False
+        d = dv - last[1]
+        # the change of the disagreement: both fixes' noise + the INS velocity noise over 1 s
+        c = fix.cov + last[2] + np.eye(3) * (self.cfg.doppler_sigma_mps**2)
+        growth = float(d @ np.linalg.solve(c, d))
+        if growth > thr and float(d @ dv) > 0.0 and float(dv @ dv) > float(last[1] @ last[1]):
+            if not self._recent(self.last_ins_error_t_s, t_s):
+                self.ins_errors += 1
+            self.last_ins_error_t_s = t_s
+            return fix, dv, True
+        return fix, None, False
+
+    def ins_error_active(self, t_s: float) -> bool:
+        t = self.last_ins_error_t_s
+        return t is not None and 0.0 <= t_s - t <= self.cfg.ins_error_hold_s
+
     def check_position(self, t_s: float, sats: EpochSats, ant_enu_m: np.ndarray,
                        prefit_m: np.ndarray, prior_cov4: np.ndarray
                        ) -> tuple[EpochSats, np.ndarray, PositionConsistency | None, bool]:
@@ -175,6 +233,16 @@ class GnssControl:
         g = design_matrix(los)
         p_fa = self.cfg.raim_p_false_alarm
         pc = position_consistency(g, prefit_m, sats.sigma_m, prior_cov4, p_fa)
+        self.pos_inflate_m = None
+        if (pc is not None and not pc.pos_consistent and self.ins_error_active(t_s)
+                and pc.variance_factor < 2.0):
+            # GNSS and INS disagree because the INS is wrong (the Doppler said so): every range
+            # moved together, no satellite is to blame; keep fusing on an inflated prior (PX4
+            # EKF2's covariance inflation) instead of stopping and resetting
+            self.inconsistent_since_t_s = None
+            self.trend.clear()
+            self.pos_inflate_m = np.asarray(pc.dx[:3], float)
+            return sats, prefit_m, pc, True
         if pc is not None and self.reset_due(t_s):
             # disagreed for the timeout: reset now, even if the grown prior would now accept the
             # offset (fusing a jump through coasting correlations would throw the velocity)
@@ -208,7 +276,8 @@ class GnssControl:
     def _trend(self, t_s: float, pc: PositionConsistency, prior_cov4: np.ndarray) -> None:
         """The INS-vs-GNSS innovation trend (spoofing) test, on DGPS epochs only (standalone
         errors are biases that drift over minutes: not zero-mean innovations)."""
-        if not self.differential or t_s < self._trend_settle_until_t_s - 1e-3:
+        if (not self.differential or t_s < self._trend_settle_until_t_s - 1e-3
+                or self.ins_error_active(t_s)):  # an INS error's drift is not a spoofer's
             self.trend.clear()
             return
         c = prior_cov4[:3, :3] + pc.fix_cov[:3, :3]
@@ -255,6 +324,8 @@ class GnssControl:
             f.add("gnss_reset")
         if self._recent(self.last_trend_alarm_t_s, t_s):
             f.add("spoof_suspected")
+        if self._recent(self.last_ins_error_t_s, t_s):
+            f.add("ins_error")
         if not self.cfg.use_accelerometers:
             f.add("no_accelerometers")
         return f

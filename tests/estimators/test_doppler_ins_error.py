@@ -1,0 +1,55 @@
+"""Doppler velocity fix and the INS-error judgement (gnss_control.GnssControl.doppler, issue 7).
+
+References: the range-rate model rate_i = e_i . (v_sat,i - v_rx) + drift (geometry.doppler_velocity,
+an independent least-squares inversion of synthetic range rates built here from that model), and
+the step-vs-ramp rule of GnssControl.doppler's docstring (an accelerometer bias b makes the INS
+velocity error grow by b T per epoch; a spoofer's velocity offset is a step)."""
+
+import numpy as np
+
+from nav_computer.estimators.config import EstimatorConfig
+from nav_computer.estimators.geometry import EpochSats, Tangent, doppler_fix
+from nav_computer.estimators.gnss_control import GnssControl
+
+
+def _sats(v_rx, drift=3.0, ramp_prn=None, ramp_mps=0.0, seed=7):
+    rng = np.random.default_rng(seed)
+    az = np.radians([10, 70, 130, 190, 250, 310, 40, 280])
+    el = np.radians([60, 35, 20, 50, 25, 70, 15, 40])
+    los = np.stack([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)], axis=1)
+    pos = los * 2.2e7
+    vel = rng.normal(0.0, 800.0, (8, 3))
+    rr = np.einsum("ij,ij->i", los, vel - v_rx) + drift + rng.normal(0.0, 0.01, 8)
+    prns = tuple(range(1, 9))
+    if ramp_prn is not None:
+        rr[prns.index(ramp_prn)] += ramp_mps
+    return EpochSats(prns, pos, vel, np.zeros(8), np.ones(8), rr)
+
+
+def test_doppler_fix_recovers_velocity_and_excludes_one_bad_rate():
+    v = np.array([30.0, -12.0, -1.5])
+    fix = doppler_fix(_sats(v), np.zeros(3), 0.05, 1e-4)
+    # 0.01 m/s range-rate noise, PDOP ~2: the fix within 0.05 m/s (5 sigma)
+    assert np.allclose(fix.vel_enu_mps, v, atol=0.05) and fix.excluded == ()
+    bad = doppler_fix(_sats(v, ramp_prn=4, ramp_mps=1.0), np.zeros(3), 0.05, 1e-4)
+    assert bad.excluded == (4,) and np.allclose(bad.vel_enu_mps, v, atol=0.05)
+
+
+def test_ramp_is_an_ins_error_and_a_step_is_not():
+    cfg = EstimatorConfig()
+    v = np.array([30.0, 0.0, 0.0])
+    p_vv = np.eye(3) * 0.01**2
+    for kind, offsets in (("ramp", [0.0, 0.5, 1.0]), ("step", [0.0, 0.5, 0.5])):
+        ctl = GnssControl(cfg, Tangent(0.6, -2.1, 40.0))
+        verdicts = []
+        for k, off in enumerate(offsets):
+            # the INS velocity is off by `off` m/s east (ramp: a 0.5 m/s^2 bias, 1 Hz epochs;
+            # step: the GNSS velocity offset of a spoofer's onset)
+            _, dv, ins = ctl.doppler(float(k), _sats(v, seed=k), np.zeros(3), v - [off, 0, 0], p_vv)
+            verdicts.append((dv is not None, ins))
+        assert verdicts[0] == (True, False)  # consistent: fused
+        assert verdicts[1] == (False, False)  # first disagreement: ambiguous, not fused
+        if kind == "ramp":
+            assert verdicts[2] == (True, True) and "ins_error" in ctl.flags(2.0, True)
+        else:
+            assert verdicts[2] == (False, False) and ctl.ins_errors == 0
