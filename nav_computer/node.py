@@ -187,7 +187,18 @@ class NavComputer:
         self.gnss_lost_epochs = GNSS_LOST_EPOCHS
         self._rover_last_t: float | None = None  # newest rover RXM-RAWX measurement time pushed
         self._rover_interval_s = 1.0 / scenario.gnss.rate_hz
-        self._wire: dict[str, bool] = {"imu_lost": False, "gnss_lost": False, "dgps_stale": False,
+        # the bench clock when the newest IMU sample arrived: "lost" = nothing arrives, "late" =
+        # samples arrive but behind the clock (a delayed CAN link)
+        self._imu_arrival_clock_s: float | None = None
+        # a zenoh partition of this node (archytas.faults.zenoh_link.PartitionGate; the live node
+        # sets it): rover / base items inside the fault dropped by measurement time, counted
+        self.partition = None
+        self.partition_dropped: Counter[str] = Counter()
+        # newest RTCM 1004 measurement time and the base's epoch interval (DGPS link watchdog)
+        self._base_last_t: float | None = None
+        self._base_interval_s = 1.0 / scenario.gnss.rate_hz
+        self._wire: dict[str, bool] = {"imu_lost": False, "imu_late": False, "gnss_lost": False,
+                                       "dgps_link_lost": False, "dgps_stale": False,
                                        "imu_status_bad": False}
         self._clock_gps_s: float | None = None  # the bench clock: newest of IMU / lockstep time
         self.fault_commands: Counter[str] = Counter()
@@ -219,7 +230,16 @@ class NavComputer:
         for t, m in self.rtcm_drv.feed(chunk):
             self.push_base(t, m)
 
+    def _partitioned(self, kind: str, t_s: float) -> bool:
+        gate = self.partition
+        if gate is not None and gate.blocked(t_s - self.start_gps_s):
+            self.partition_dropped[kind] += 1
+            return True
+        return False
+
     def push_rover(self, t_s: float, msg) -> None:
+        if self._partitioned("rover", t_s):
+            return
         if isinstance(msg, RawxEpoch):
             last = self._rover_last_t
             if last is not None and t_s > last:
@@ -229,6 +249,14 @@ class NavComputer:
         self.horizon.push("rover", t_s, msg)
 
     def push_base(self, t_s: float, msg) -> None:
+        if self._partitioned("base", t_s):
+            return
+        if isinstance(msg, RtcmObservations):
+            last = self._base_last_t
+            if last is not None and t_s > last:
+                self._base_interval_s = min(t_s - last, 5.0)
+            if last is None or t_s > last:
+                self._base_last_t = t_s
         if not self.horizon.push("base", t_s + self.params.nav.base_latency_s, (t_s, msg)):
             self._late_base(t_s, msg)
 
@@ -265,6 +293,7 @@ class NavComputer:
             return
         self.predictor.on_newest_imu(s)
         self._clock_gps_s = s.t_s if self._clock_gps_s is None else max(self._clock_gps_s, s.t_s)
+        self._imu_arrival_clock_s = self._clock_gps_s
         evs = self.imu_checks.on_newest(self.imu_drv.last_wire, s)
         for e in evs:
             self._event(e.t_s, f"imu:{e.key}:{'on' if e.on else 'off'}", e.text,
@@ -539,7 +568,9 @@ class NavComputer:
         self._check_wires(gps_s, None, imu_lag_allow_s=CLOCK_LAG_ALLOW_S)
         newest = self.horizon.newest_imu_s
         sparse = newest is not None and gps_s - newest > 1.5 * self.imu_drv.nominal_dt_s
-        if self.mav is not None and (self._wire["imu_lost"] or sparse):  # lost, slow or late IMU
+        # lost or slow IMU: MAVLink on the bench clock; a late (delayed) IMU keeps its rates on
+        # the sample times (ticking here too would push the output slots ahead of them)
+        if self.mav is not None and (self._wire["imu_lost"] or (sparse and not self._wire["imu_late"])):
             self.mav.tick(gps_s - self.start_gps_s, self.predictor.output, self.status)
             self.mav.poll()
 
@@ -548,20 +579,38 @@ class NavComputer:
         for > ``gnss_lost_epochs`` epoch intervals; DGPS corrections older than
         ``dgps_max_age_s``; the IMU's own status word bad.  STATUSTEXT on every change."""
         newest = self.horizon.newest_imu_s
-        imu_lost = newest is None or t_s - imu_lag_allow_s - newest > self.imu_lost_after_s
+        clock = t_s if self._clock_gps_s is None else max(t_s, self._clock_gps_s)
+        arrived = self._imu_arrival_clock_s if self._imu_arrival_clock_s is not None else newest
+        # lost: no sample has ARRIVED for imu_lost_after_s of bench time; late: samples arrive,
+        # but their time is more than that behind the bench clock (delayed/jittered CAN link)
+        imu_lost = arrived is None or clock - imu_lag_allow_s - arrived > self.imu_lost_after_s
         if newest is None and self._t_first_imu is None:
             imu_lost = False  # nothing ever received: "initialising", not "lost"
+        imu_late = (not imu_lost and newest is not None
+                    and clock - imu_lag_allow_s - newest > self.imu_lost_after_s)
+        # the GNSS wires are judged on the GNSS sources' clock: in lockstep the IMU may run up
+        # to the window (0.5 s) ahead of the receivers, so an epoch not yet PUBLISHED is not
+        # missing (measured: 0.1-0.25 s "GNSS lost" flickers under load without this)
+        g = t_s
+        through = self.horizon.through_s
+        if through is not None:
+            g = min(t_s, through)
+        bl = self._base_last_t
+        link_lost = (bl is not None and self.params.nav.use_dgps
+                     and g - bl > self.gnss_lost_epochs * self._base_interval_s)
         imu_bad = (not s.status_ok) if s is not None else self._wire["imu_status_bad"]
         rl = self._rover_last_t
-        gnss_lost = rl is not None and t_s - rl > self.gnss_lost_epochs * self._rover_interval_s
-        age = self.dgps.correction_age_s(t_s)
+        gnss_lost = rl is not None and g - rl > self.gnss_lost_epochs * self._rover_interval_s
+        age = self.dgps.correction_age_s(g)
         stale = (age is not None and age > self.params.nav.dgps_max_age_s and self.params.nav.use_dgps)
-        new = {"imu_lost": imu_lost, "gnss_lost": gnss_lost, "dgps_stale": stale,
-               "imu_status_bad": bool(imu_bad)}
+        new = {"imu_lost": imu_lost, "imu_late": imu_late, "gnss_lost": gnss_lost,
+               "dgps_link_lost": link_lost, "dgps_stale": stale, "imu_status_bad": bool(imu_bad)}
         if new == self._wire:
             return
         texts = {"imu_lost": ("IMU lost: no CAN samples", "IMU regained"),
+                 "imu_late": ("IMU late: samples behind the clock", "IMU on time"),
                  "gnss_lost": ("GNSS lost: no rover epochs", "GNSS rover epochs regained"),
+                 "dgps_link_lost": ("DGPS link: no new corrections", "DGPS link: corrections flowing"),
                  "dgps_stale": ("DGPS corrections stale", "DGPS corrections fresh"),
                  "imu_status_bad": ("IMU status bad", "IMU status ok")}
         for k, v in new.items():
@@ -886,13 +935,11 @@ class LiveLoop:
             self.last_can_wall = time.monotonic()
             return nc.on_can(payload)
         if kind in ("ubx", "rtcm"):
-            gate = self.partition
-            # a partition cuts the link at the bench's current time (the node's clock: newest
-            # IMU sample or lockstep time), not at the data's measurement time
-            if gate is not None and nc._clock_gps_s is not None and gate.blocked(
-                    nc._clock_gps_s - nc.start_gps_s):
-                self.dropped[f"partition_{kind}"] += 1
-            elif kind == "ubx":
+            # a partition of this node (issue 7) is applied in push_rover / push_base at the data's
+            # measurement time: deterministic in fast mode, where the node's own clock may lag
+            # the sources by up to the lockstep window
+            nc.partition = self.partition
+            if kind == "ubx":
                 nc.on_ubx(payload)
             else:
                 nc.on_rtcm(payload)
@@ -1014,8 +1061,11 @@ def main(ctx, args=None) -> int:
             s = loop.step()
             if s is not None:
                 ack(s.t_s - start)
-            elif ctx.lockstep and nc._wire["imu_lost"] and loop.imu_clock_s > acked[0]:
-                ack(loop.imu_clock_s)  # CAN silent: every frame up to the IMU's ack was lost
+            elif ctx.lockstep and loop.imu_clock_s > acked[0] and not loop.can_pending():
+                # every frame the IMU sent up to its ack has been processed (or was lost on a
+                # silent bus): ack the IMU's clock, not only sample times, so a delayed CAN link
+                # (frames leaving delay_s after their sample time) cannot stall the lockstep
+                ack(loop.imu_clock_s)
             if client.done.is_set():
                 newest = nc.horizon.newest_imu_s
                 final = client.final_time_s
@@ -1034,7 +1084,7 @@ def main(ctx, args=None) -> int:
             ack(newest - start, force=True)
         rep = nc.report()
         rep["queue_dropped"] = dict(loop.dropped)
-        rep["partition_dropped"] = loop.partition.dropped
+        rep["partition_dropped"] = {"gate": loop.partition.dropped, **nc.partition_dropped}
         rep["node_faults"] = board.report()
         ctx.write_report(rep)
         nc.close()

@@ -71,28 +71,33 @@ def _highest_prn(t_sim_s: float) -> int:
 
 class Tlog:
     """The ground station's record: every message with a sim time (s).  Messages with a
-    ``time_boot_ms`` carry their own; the others (STATUSTEXT) get the time of the next timed
-    message after them -- an upper bound on when they were sent, so times to alert measured with
-    it are never flattering (GLOBAL_POSITION_INT at 50 Hz: 20 ms resolution)."""
+    ``time_boot_ms`` carry their own; the others (STATUSTEXT, SYS_STATUS) are dated by the next
+    GLOBAL_POSITION_INT after them: an upper bound on when they were sent (GLOBAL_POSITION_INT
+    goes out at 50 Hz stamped with the newest IMU sample, so 20 ms resolution), so times to alert
+    measured with it are never flattering.  Only GLOBAL_POSITION_INT dates them: other timed
+    messages may carry older stamps (a GNSS epoch's NAMED_VALUE_INT / GPS_RAW_INT is stamped
+    with the epoch's time when it is fused behind the horizon, SYSTEM_TIME of a status burst
+    with its last 1 Hz slot), which would date a text before the event it reports."""
 
     def __init__(self, path: Path):
         conn = mavutil.mavlink_connection(str(path), dialect="common")
-        raw: list[tuple[float | None, object]] = []
+        raw: list[object] = []
         while True:
             m = conn.recv_match()
             if m is None:
                 break
             if m.get_type() == "BAD_DATA":
                 continue
-            tb = getattr(m, "time_boot_ms", None)
-            raw.append((tb / 1000.0 if tb is not None else None, m))
+            raw.append(m)
         self.msgs: list[tuple[float, object]] = []
-        nxt = raw[-1][0] if raw and raw[-1][0] is not None else float("inf")
-        for t, m in reversed(raw):
-            if t is not None:
-                nxt = min(nxt, t) if nxt != float("inf") else t
-                nxt = t
-            self.msgs.append((t if t is not None else nxt, m))
+        # after the last GLOBAL_POSITION_INT: the newest stamp of the record
+        nxt = max((m.time_boot_ms / 1000.0 for m in raw if getattr(m, "time_boot_ms", None) is not None),
+                  default=0.0)
+        for m in reversed(raw):
+            tb = getattr(m, "time_boot_ms", None)
+            if m.get_type() == "GLOBAL_POSITION_INT":
+                nxt = tb / 1000.0
+            self.msgs.append((tb / 1000.0 if tb is not None else nxt, m))
         self.msgs.reverse()
 
     def of(self, kind: str) -> list[tuple[float, object]]:

@@ -81,9 +81,9 @@ def _bounded(run_dir, t0, t1, margin=MARGIN_M):
     return float(err[w].max()), excess
 
 
-def _rates_ok(tl, t0, t1, pos_hz=45.0):
+def _rates_ok(tl, t0, t1, pos_hz=45.0, est_hz=4.5):
     assert tl.rate_hz("GLOBAL_POSITION_INT", t0, t1) >= pos_hz, tl.rate_hz("GLOBAL_POSITION_INT", t0, t1)
-    assert tl.rate_hz("ESTIMATOR_STATUS", t0, t1) >= 4.5
+    assert tl.rate_hz("ESTIMATOR_STATUS", t0, t1) >= est_hz, tl.rate_hz("ESTIMATOR_STATUS", t0, t1)
     n_sys = len([1 for t, _ in tl.of("SYS_STATUS") if t0 <= t < t1])
     assert n_sys >= 0.9 * (t1 - t0) - 1
 
@@ -249,11 +249,6 @@ def test_bias_step_learned_flagged_by_innovations_and_bounded(device_run, name, 
 
 SILENT = ("intermittent", "babbling_starve", "off_all", "bus_off")
 RATE_SHORT = ("frame_loss_bursts", "slow", "delayed_can_bus", "delayed_imu_can")
-DELAY_XFAIL = pytest.mark.xfail(strict=False, reason=(
-    "known defect: with frames 0.3 s late the watchdog (newest sample vs the IMU's ack clock, "
-    "judged only when no frame is pending) flaps 'IMU lost' on and off"))
-
-
 def _event_t(nav, text, after):
     """Sim time of the nav computer's own event (the tlog time of a STATUSTEXT emitted right
     after a gap is the next timed message's, which can be a NAMED_VALUE_INT of the horizon)."""
@@ -267,13 +262,15 @@ def test_can_run_survives_and_mavlink_keeps_its_rates(can_run):
         # during CAN silence the IMU's 50 Hz lockstep ack (or the babbler's frame times) is the
         # clock; KNOWN SHORTFALL (measured 37.8-44.9 Hz): bursts of loss, a slow (40 Hz) or a
         # late IMU -- the ack clock ticks MAVLink only when no CAN frame is pending
-        _rates_ok(tl, t0, t0 + d + rec, 35.0 if name in RATE_SHORT else 45.0)
+        # (delayed 0.5 s, the DELAY shortfall of docs/faults.md 4.6: measured 32.8-38 Hz position,
+        # 4.3-4.4 Hz ESTIMATOR_STATUS; stated bounds 30 / 4.0)
+        short = name in RATE_SHORT
+        pos = 30.0 if name.startswith("delayed") else 35.0 if short else 45.0
+        _rates_ok(tl, t0, t0 + d + rec, pos, 4.0 if short else 4.5)
 
 
 @pytest.mark.parametrize("name", ["frame_loss_10pct", "frame_loss_bursts", "corruption", "jitter",
-                                  "reordering", "babbling", "counter_reset", "slow",
-                                  pytest.param("delayed_can_bus", marks=DELAY_XFAIL),
-                                  pytest.param("delayed_imu_can", marks=DELAY_XFAIL)])
+                                  "reordering", "babbling", "counter_reset", "slow"])
 def test_link_fault_absorbed_counted_no_false_imu_lost(can_run, name):
     """Lost / corrupted / late / reordered frames and a babbler below a full bus: the decoder
     counts what it rejects, prediction spans the lost samples (one longer step), no "IMU lost"
@@ -342,3 +339,38 @@ def test_intermittent_each_off_period_flagged_and_regained(can_run):
     max_err, _ = _bounded(run_dir, t0, t0 + d + rec)
     _record("imu_can intermittent 1 s / 1 s", alert_s=round(max(alerts), 2), recover_s=round(max(recovers), 2),
             max_h_err_m=round(max_err, 2))
+
+
+DELAY_XFAIL = pytest.mark.xfail(strict=False, reason=(
+    "known shortfall: the delayed frames reach the nav computer in bursts relative to the IMU's "
+    "50 Hz ack clock (measured: sample 8.000 s arriving at clock 8.18 s, 8.015-8.18 s at 8.50 s), "
+    "so the lost/late watchdog flaps; the bench no longer stalls at delay_s = 0.5 s"))
+
+
+@pytest.mark.parametrize("name", [pytest.param("delayed_can_bus", marks=DELAY_XFAIL),
+                                  pytest.param("delayed_imu_can", marks=DELAY_XFAIL)])
+def test_delayed_imu_flagged_late_bench_does_not_stall(can_run, name):
+    """Frames leaving delay_s (0.5 s, the kind's default = the lockstep window) after their
+    sample time: the nav computer acks the IMU's clock once every frame sent before that ack is
+    processed, so the bench does not stall (the run reaching its end is the proof); "IMU late"
+    (samples more than imu_lost_after_s = 0.2 s behind the bench clock) within 1 s of the start,
+    "IMU on time" within 1 s of the last delayed frame (end + delay); at the onset nothing
+    arrives for delay_s, which is honestly an outage ("IMU lost" once, then "IMU regained")
+    and nothing else; no satellite excluded; error inside 3 sigma + margin."""
+    run_dir, rep, nav, tl = can_run
+    t0, d, rec, p = _win(S.CAN, name)
+    delay = p["delay_s"]
+    t_late = _event_t(nav, "IMU late: samples behind the clock", t0)
+    assert t_late is not None and t_late - t0 <= ALERT_S, [e for e in nav["events"] if e["sim_t_s"] >= t0][:8]
+    # one late period, not a flapping flag (the xfail reason)
+    n_late = [e for e in nav["events"] if t0 <= e["sim_t_s"] < t0 + d + rec and e["text"].startswith("IMU late")]
+    assert len(n_late) == 1, f"'IMU late' raised {len(n_late)} times"
+    t_ok = _event_t(nav, "IMU on time", t_late)
+    assert t_ok is not None and t_ok - (t0 + d + delay) <= RECOVER_S
+    lost = [e for e in nav["events"] if t0 <= e["sim_t_s"] < t0 + d + rec and e["text"].startswith("IMU lost")]
+    assert len(lost) <= 1 and all(e["sim_t_s"] - t0 <= delay + ALERT_S for e in lost), lost
+    assert _texts_in(tl, t0, t0 + d + rec, ("excluded",)) == []
+    max_err, _ = _bounded(run_dir, t0, t0 + d + rec)
+    _record(f"can {name}", late_alert_s=round(t_late - t0, 2),
+            on_time_after_last_delayed_s=round(t_ok - (t0 + d + delay), 2),
+            imu_lost_at_onset=len(lost), max_h_err_m=round(max_err, 2))

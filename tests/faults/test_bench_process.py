@@ -278,7 +278,8 @@ def test_nav_partition_gnss_lost_coasts_dgps_stale_and_recovers(zenoh_run):
     w = (t >= NAV_PART_T + 3.0) & (t < end)
     assert w.any() and all("coasting" in f for f in np.array(flags, dtype=object)[w])
     assert np.all(err[w] <= s3[w] + 1.0)
-    assert _nav(run_dir)["partition_dropped"] > 0
+    dropped = _nav(run_dir)["partition_dropped"]  # rover / base items dropped by measurement time
+    assert dropped.get("rover", 0) > 0 and dropped.get("base", 0) > 0, dropped
     _record("partition nav_computer 23 s", gnss_lost_alert_s=round(alert, 2),
             dgps_stale_after_age_limit_s=round(t_stale - last_corr - max_age, 2),
             recover_s=round(recover, 2), max_h_err_m=round(float(err[w].max()), 2))
