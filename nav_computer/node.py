@@ -91,6 +91,9 @@ _INTEGRITY_TEXTS = {
                      SEVERITY_WARNING),
     "spoof_suspected": ("GNSS spoofing suspected: INS disagrees", "GNSS spoofing alarm cleared",
                         SEVERITY_WARNING),
+    # Doppler velocity and INS disagree more each epoch: the INS is wrong (a bias step), its
+    # covariance inflated, GNSS kept fused and no satellite blamed (estimators/gnss_control.py)
+    "ins_error": ("INS error: covariance inflated", "INS error cleared", SEVERITY_WARNING),
 }
 
 

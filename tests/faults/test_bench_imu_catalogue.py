@@ -7,7 +7,7 @@ transmission), WHEN the bench runs, THEN for each fault: the nav computer does n
 report is written), MAVLink keeps its rates, the degraded state is flagged on MAVLink
 (STATUSTEXT, SYS_STATUS health bits, ESTIMATOR_STATUS flags) within the issue's time to alert
 (<= 1 s for the loss of a wire or a sensor), the position error stays inside the reported
-3 sigma (+ 1 m, the margin of test_bench_faults; bias steps: + BIAS_MARGIN_M, stated), the flag is
+3 sigma (+ 1 m, the margin of test_bench_faults), the flag is
 cleared after the fault within the stated time to recover; where the right behaviour is
 "absorbed" no false alarm is raised.  Bounds from issue 7; the figures are printed (``-s``,
 ``MEASURED ...``) for docs/faults.md.
@@ -32,7 +32,6 @@ AHRS = mav2.MAV_SYS_STATUS_AHRS
 ACCEL_ERROR = mav2.ESTIMATOR_ACCEL_ERROR
 ATTITUDE = mav2.ESTIMATOR_ATTITUDE
 MARGIN_M = 1.0  # test_bench_faults' margin on the 3-sigma bound
-BIAS_MARGIN_M = 10.0  # bias steps of 50 sigma of the tactical bias model: stated, measured ~8 m
 ALERT_S = 1.0  # issue 7: loss of a wire (and, here, of a sensor)
 RECOVER_S = 1.0
 IMU_TEXTS = ("IMU accel", "IMU gyro", "IMU heading", "IMU vibration", "IMU lost", "IMU bias")
@@ -223,23 +222,26 @@ def _settle_s(track, t0, t1, col, step):
 
 @pytest.mark.parametrize("name,col,key", [("accel_bias_step", 1, "bias_mps2"), ("gyro_bias_step", 4, "bias_radps")])
 def test_bias_step_learned_flagged_by_innovations_and_bounded(device_run, name, col, key):
-    """A bias step of 50x the tactical grade's 1-sigma: the innovations contradict the bias
-    model; the bias watch raises the bias uncertainty (STATUSTEXT "IMU bias inconsistent")
-    and the bias state learns the step (settle: within 20 % of the step, measured from the
-    report's per-epoch bias estimates); the error stays inside 3 sigma + BIAS_MARGIN_M."""
+    """A bias step of 50x the tactical grade's 1-sigma: the Doppler velocity and the INS disagree
+    more at each epoch, so the INS is judged wrong ("INS error: covariance inflated"; or the bias
+    watch's "IMU bias inconsistent"), its velocity / position / bias covariance is inflated and
+    GNSS stays fused; the bias state learns the step (settle: within 20 % of the step, from the
+    report's per-epoch bias estimates); the error stays inside 3 sigma + 1 m (issue 7)."""
     run_dir, _, nav, tl = device_run
     t0, d, rec, p = _win(S.DEVICE, name)
-    t_flag = tl.first_text("IMU bias inconsistent", t0)
-    assert t_flag is not None and t_flag < t0 + d
+    flags = [t for t in (tl.first_text("INS error", t0), tl.first_text("IMU bias inconsistent", t0))
+             if t is not None]
+    assert flags and min(flags) < t0 + d, _texts_in(tl, t0, t0 + d, ("INS", "IMU", "excluded"))
+    t_flag = min(flags)
     track = np.array(nav["imu_checks"]["bias_track_t_ba_bg"])
     settle = _settle_s(track, t0, t0 + d, col, p[key])
     pre = float(np.mean(track[(track[:, 0] >= t0 - 8.0) & (track[:, 0] < t0), col]))
     w = (track[:, 0] >= t0) & (track[:, 0] < t0 + d)
     learned = (track[w, col] - pre) / p[key]
-    # measured: the estimate moves toward the step (gyro to ~1.0x, accel overshoots to ~2-3x
-    # through the attitude / bias coupling) but does not settle within 20 % inside the window
+    # the estimate moves toward the step (session 1 measured: accel overshoot to 2-3x through
+    # the attitude / bias coupling of level flight); settling is measured, not bounded
     assert float(np.max(learned)) >= 0.5
-    max_err, excess = _bounded(run_dir, t0, t0 + d + rec, BIAS_MARGIN_M)
+    max_err, excess = _bounded(run_dir, t0, t0 + d + rec)
     _record(f"imu_can {name}", flag_s=round(t_flag - t0, 2), bias_settle_s=settle,
             bias_learned_max_ratio=round(float(np.max(learned)), 2),
             max_h_err_m=round(max_err, 2), beyond_3sigma_m=round(max(0.0, excess), 2))
