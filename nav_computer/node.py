@@ -87,8 +87,11 @@ _INTEGRITY_TEXTS = {
     "gnss_inconsistent": ("GNSS/INS inconsistent: GNSS not fused", "GNSS/INS consistent again",
                           SEVERITY_WARNING),
     "gnss_reset": ("GNSS/INS disagree: position reset to GNSS", "", SEVERITY_WARNING),
-    "inconsistent": ("navigation inconsistent: NIS high", "navigation consistent again",
-                     SEVERITY_WARNING),
+    # the mean NIS over the consistency window above its chi-square bound: the reported
+    # covariance is scaled by it (estimators/ekf.py), so this is a tuning NOTICE, not an alarm
+    # (with Doppler fusion the pseudorange NIS of DGPS residuals runs ~1.3 at times)
+    "inconsistent": ("navigation NIS high: covariance scaled", "navigation NIS nominal",
+                     SEVERITY_NOTICE),
     "spoof_suspected": ("GNSS spoofing suspected: INS disagrees", "GNSS spoofing alarm cleared",
                         SEVERITY_WARNING),
     # Doppler velocity and INS disagree more each epoch: the INS is wrong (a bias step), its

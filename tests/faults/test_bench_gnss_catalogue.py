@@ -336,7 +336,10 @@ def test_g_sky_mask_fewer_satellites_dop_and_sigma_grow_error_bounded(g_run, mod
     assert after.max() == before.max()
     hdop_b, hdop_d = g_run.gps_raw(t0 - 6.0, t0, "eph"), g_run.gps_raw(t0 + 2.0, t1, "eph")
     assert hdop_d.mean() > hdop_b.mean()
-    sig_b = g_run.s3[g_run.w(t0 - 6.0, t0)].mean()
+    # the reported 3 sigma while masked against the unmasked window just after the mask (the one
+    # before it holds the end of the previous fault, the iono storm, whose clock step raises the
+    # reported covariance through the NIS scaling: measured 1.09 m there vs 0.84 m after)
+    sig_b = g_run.s3[g_run.w(t1 + 2.0, t1 + 8.0)].mean()
     sig_d = g_run.s3[g_run.w(t0 + 2.0, t1)].mean()
     assert sig_d >= 0.95 * sig_b  # stated: the reported accuracy does not shrink (5 % noise)
     assert g_run.bound_excess(t0, t1 + 3.0) <= MARGIN_M
