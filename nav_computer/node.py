@@ -112,6 +112,25 @@ def default_params(sc: Scenario) -> tuple[NavParams, EstimatorConfig]:
     return nav, est
 
 
+class EpochTrack:
+    """The newest measurement time of an epoch wire and its interval (learned from successive
+    epochs, capped at 5 s): the wire is overdue when no epoch is newer than ``n`` intervals."""
+
+    def __init__(self, interval_s: float) -> None:
+        self.last_t: float | None = None
+        self.interval_s = interval_s
+
+    def push(self, t_s: float) -> None:
+        last = self.last_t
+        if last is not None and t_s > last:
+            self.interval_s = min(t_s - last, 5.0)
+        if last is None or t_s > last:
+            self.last_t = t_s
+
+    def overdue(self, now_s: float, n: float) -> bool:
+        return self.last_t is not None and now_s - self.last_t > n * self.interval_s
+
+
 class NavComputer:
     """Everything between the wires and the outputs, deterministic in measurement time."""
 
@@ -191,8 +210,7 @@ class NavComputer:
         # wire watchdog (issue 7): sim-time timeouts of each wire, flagged on MAVLink
         self.imu_lost_after_s = IMU_LOST_AFTER_S
         self.gnss_lost_epochs = GNSS_LOST_EPOCHS
-        self._rover_last_t: float | None = None  # newest rover RXM-RAWX measurement time pushed
-        self._rover_interval_s = 1.0 / scenario.gnss.rate_hz
+        self._rover_epochs = EpochTrack(1.0 / scenario.gnss.rate_hz)  # rover RXM-RAWX times
         # the bench clock when the newest IMU sample arrived: "lost" = nothing arrives, "late" =
         # samples arrive but behind the clock (a delayed CAN link)
         self._imu_arrival_clock_s: float | None = None
@@ -200,9 +218,7 @@ class NavComputer:
         # sets it): rover / base items inside the fault dropped by measurement time, counted
         self.partition = None
         self.partition_dropped: Counter[str] = Counter()
-        # newest RTCM 1004 measurement time and the base's epoch interval (DGPS link watchdog)
-        self._base_last_t: float | None = None
-        self._base_interval_s = 1.0 / scenario.gnss.rate_hz
+        self._base_epochs = EpochTrack(1.0 / scenario.gnss.rate_hz)  # RTCM 1004 (DGPS link)
         self._wire: dict[str, bool] = {"imu_lost": False, "imu_late": False, "gnss_lost": False,
                                        "dgps_link_lost": False, "dgps_stale": False,
                                        "imu_status_bad": False}
@@ -247,22 +263,14 @@ class NavComputer:
         if self._partitioned("rover", t_s):
             return
         if isinstance(msg, RawxEpoch):
-            last = self._rover_last_t
-            if last is not None and t_s > last:
-                self._rover_interval_s = min(t_s - last, 5.0)
-            if last is None or t_s > last:
-                self._rover_last_t = t_s
+            self._rover_epochs.push(t_s)
         self.horizon.push("rover", t_s, msg)
 
     def push_base(self, t_s: float, msg) -> None:
         if self._partitioned("base", t_s):
             return
         if isinstance(msg, RtcmObservations):
-            last = self._base_last_t
-            if last is not None and t_s > last:
-                self._base_interval_s = min(t_s - last, 5.0)
-            if last is None or t_s > last:
-                self._base_last_t = t_s
+            self._base_epochs.push(t_s)
         if not self.horizon.push("base", t_s + self.params.nav.base_latency_s, (t_s, msg)):
             self._late_base(t_s, msg)
 
@@ -601,12 +609,9 @@ class NavComputer:
         through = self.horizon.through_s
         if through is not None:
             g = min(t_s, through)
-        bl = self._base_last_t
-        link_lost = (bl is not None and self.params.nav.use_dgps
-                     and g - bl > self.gnss_lost_epochs * self._base_interval_s)
+        link_lost = self.params.nav.use_dgps and self._base_epochs.overdue(g, self.gnss_lost_epochs)
         imu_bad = (not s.status_ok) if s is not None else self._wire["imu_status_bad"]
-        rl = self._rover_last_t
-        gnss_lost = rl is not None and g - rl > self.gnss_lost_epochs * self._rover_interval_s
+        gnss_lost = self._rover_epochs.overdue(g, self.gnss_lost_epochs)
         age = self.dgps.correction_age_s(g)
         stale = (age is not None and age > self.params.nav.dgps_max_age_s and self.params.nav.use_dgps)
         new = {"imu_lost": imu_lost, "imu_late": imu_late, "gnss_lost": gnss_lost,

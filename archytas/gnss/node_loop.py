@@ -69,6 +69,31 @@ def antenna_at(ts: TruthState, t_gps_s: float) -> AntennaState:
                         (ts.roll_rad, ts.pitch_rad, ts.yaw_rad))
 
 
+class SilentUntilResume:
+    """A restarted emulator (launcher ``process_kill``, ``ARCHYTAS_DOWN_UNTIL_SIM_S``) stays
+    silent until the sim time it comes back at, so the outage lasts as long in sim time as in
+    real time; the truth before it is still acked (the lockstep clock) but produces nothing.
+    Wraps the node's ``on_truth``; ``report()`` is None for a process that was not restarted."""
+
+    def __init__(self, on_truth: Callable[[TruthState], None]):
+        from archytas.clock import restart_from_env
+
+        _, self.down_until_s = restart_from_env()
+        self._on_truth = on_truth
+        self.skipped = 0
+
+    def __call__(self, ts: TruthState) -> None:
+        if self.down_until_s is not None and ts.t_s < self.down_until_s - 1e-9:
+            self.skipped += 1
+            return
+        self._on_truth(ts)
+
+    def report(self) -> dict | None:
+        if self.down_until_s is None:
+            return None
+        return {"down_until_sim_s": self.down_until_s, "truth_skipped": self.skipped}
+
+
 def run_truth_loop(session, node: str, lockstep: bool,
                    on_truth: Callable[[TruthState], None], idle_timeout_s: float = 600.0,
                    ack_period_s: float | None = None) -> dict:

@@ -198,7 +198,7 @@ def main(ctx: NodeContext) -> int:
     from archytas.faults import FaultBoard, rng_for
     from archytas.faults.can_link import FaultyCanSender
     from archytas.faults.imu_effects import ImuFaultApplier
-    from archytas.gnss.node_loop import run_truth_loop
+    from archytas.gnss.node_loop import SilentUntilResume, run_truth_loop
 
     sc = ctx.scenario
     bus = open_can_bus()
@@ -211,26 +211,19 @@ def main(ctx: NodeContext) -> int:
     wall0 = time.monotonic()
     cpu0 = time.process_time()
 
-    from archytas.clock import restart_from_env
-
-    # restarted by the launcher (process_kill): silent until the sim time it comes back at (the
-    # outage in sim seconds); that truth is acked (the nav computer's clock while CAN is silent)
-    _, down_until = restart_from_env()
-    skipped = [0]
-
     def on_truth(ts: TruthState) -> None:
-        if down_until is not None and ts.t_s < down_until - 1e-9:
-            skipped[0] += 1
-            return
         msgs = emitter.on_truth(ts)  # the last sample is at the truth time: its board query holds
         sender.send_frames(msgs, board.sim_s(truth_gps_s(ts)), emitter.active)
 
     print(f"imu_can: grade {sc.imu.grade}, {sc.imu.rate_hz:g} Hz, bus {bus.channel_info}, "
           f"{len(board.scheduled())} fault(s) scheduled", flush=True)
+    # restarted by the launcher (process_kill): silent until it comes back (acked meanwhile)
+    resume = SilentUntilResume(on_truth)
+
     try:
         # the IMU's ack is the nav computer's clock while CAN is silent (bus-off): at 50 Hz, the
         # rate of its fastest MAVLink output, so that output keeps its rate through the silence
-        stats = run_truth_loop(session, ctx.node, ctx.lockstep, on_truth, ack_period_s=0.02)
+        stats = run_truth_loop(session, ctx.node, ctx.lockstep, resume, ack_period_s=0.02)
         sender.flush()
     finally:
         board.close()
@@ -245,8 +238,8 @@ def main(ctx: NodeContext) -> int:
     rep.update(board.report())
     if "stopped" in stats:
         rep["stopped"] = stats["stopped"]
-    if down_until is not None:
-        rep["restart"] = {"down_until_sim_s": down_until, "truth_skipped": skipped[0]}
+    if resume.report() is not None:
+        rep["restart"] = resume.report()
     ctx.write_report(rep)
     print(f"imu_can: {rep['samples']} samples, {rep['frames_sent']} frames sent, "
           f"bus load {100 * rep['bus_load_measured']:.1f} %", flush=True)

@@ -156,7 +156,7 @@ class StationEmulator:
 
 def main(ctx) -> int:
     from archytas.bus.zenoh_bus import open_client, reliable_publisher
-    from archytas.gnss.node_loop import run_truth_loop
+    from archytas.gnss.node_loop import SilentUntilResume, run_truth_loop
 
     sc = ctx.scenario
     site = sc.reference_station
@@ -166,21 +166,12 @@ def main(ctx) -> int:
     emu = StationEmulator(sc, raw_pub, board)
     print(f"reference_station: {site.name}, profile {sc.gnss.profile}, {sc.gnss.rate_hz} Hz, "
           f"{len(board.scheduled())} fault(s) in the timeline", flush=True)
-    from archytas.clock import restart_from_env
 
-    # restarted by the launcher (process_kill): silent until the sim time it comes back at (the
-    # outage in sim seconds); the truth before it is acked (the clock) but produces nothing
-    _, down_until = restart_from_env()
-    skipped = [0]
-
-    def on_truth(ts) -> None:
-        if down_until is not None and ts.t_s < down_until - 1e-9:
-            skipped[0] += 1
-            return
-        emu.on_truth(ts)
+    # restarted by the launcher (process_kill): silent until it comes back (acked meanwhile)
+    resume = SilentUntilResume(emu.on_truth)
 
     try:
-        stats = run_truth_loop(session, "reference_station", ctx.lockstep, on_truth)
+        stats = run_truth_loop(session, "reference_station", ctx.lockstep, resume)
         emu.finish()
     finally:
         board.close()
@@ -188,8 +179,8 @@ def main(ctx) -> int:
         session.close()
     report = emu.report()
     report.update({f"loop_{k}": v for k, v in stats.items()})
-    if down_until is not None:
-        report["restart"] = {"down_until_sim_s": down_until, "truth_skipped": skipped[0]}
+    if resume.report() is not None:
+        report["restart"] = resume.report()
     ctx.write_report(report)
     print(f"reference_station: {emu.epochs} epochs, {emu.pub.stats['sent']} frames sent", flush=True)
     return 0
