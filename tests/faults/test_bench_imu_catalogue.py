@@ -344,9 +344,10 @@ def test_intermittent_each_off_period_flagged_and_regained(can_run):
 
 
 DELAY_XFAIL = pytest.mark.xfail(strict=False, reason=(
-    "known shortfall: the delayed frames reach the nav computer in bursts relative to the IMU's "
-    "50 Hz ack clock (measured: sample 8.000 s arriving at clock 8.18 s, 8.015-8.18 s at 8.50 s), "
-    "so the lost/late watchdog flaps; the bench no longer stalls at delay_s = 0.5 s"))
+    "known shortfall (docs/faults.md 4.6 DELAY): the IMU's lockstep acks reach the nav computer in "
+    "bursts up to 0.45 s behind the CAN frames sent before them (measured: ack 8.50 s, 92 samples "
+    "8.005-8.460 s, then acks 8.52-8.96 s), so in fast mode a 0.5 s latency cannot be told from "
+    "a silence on that clock and the lost/late watchdog flaps; the bench no longer stalls"))
 
 
 @pytest.mark.parametrize("name", [pytest.param("delayed_can_bus", marks=DELAY_XFAIL),
