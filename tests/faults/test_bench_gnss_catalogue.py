@@ -68,8 +68,8 @@ def _faults(timeline):
     return [Fault(tg, kind, t0, d, dict(p)) for tg, kind, t0, d, p in timeline]
 
 
-def bench(tmp: Path, name: str, timeline) -> Path:
-    path = _scenario(tmp, name, DURATION_S, _faults(timeline))
+def bench(tmp: Path, name: str, timeline, duration_s: float = DURATION_S) -> Path:
+    path = _scenario(tmp, name, duration_s, _faults(timeline))
     run_dir = tmp / "run"
     run(str(path), run_dir, progress=False)
     return run_dir
@@ -716,3 +716,42 @@ if __name__ == "__main__":  # python -m tests.faults.test_bench_gnss_catalogue O
     t0 = time.monotonic()
     bench(out, sys.argv[2], {"G": G_TIMELINE, "L": L_TIMELINE}[sys.argv[2]])
     print(f"wall {time.monotonic() - t0:.1f} s")
+
+
+
+# ============================================================================== run S
+# A constellation satellite clock step while the nav computer is in standalone GPS (corrections
+# stopped): DGPS can no longer cancel it (docs/faults.md 4.7), so the standalone filter must
+# exclude it -- the complement of run G's no-false-alarm test.
+S_DURATION_S = 62.0
+S_TIMELINE = [
+    ("dgps_link", "corrections_stale", 6.0, 56.0, {}),  # standalone from ~25 s (20 s age limit)
+    ("constellation", "sat_clock_step", 32.0, 12.0, {"prn": P_STEP, "step_m": 30.0}),
+]
+
+
+@pytest.fixture(scope="module")
+def s_run(tmp_path_factory) -> Run:
+    reuse = os.environ.get("ARCHYTAS_GNSS_CATALOGUE_RUNS")
+    if reuse:
+        return Run(Path(reuse) / "S" / "run")
+    return Run(bench(tmp_path_factory.mktemp("bench-S"), "S", S_TIMELINE, S_DURATION_S))
+
+
+def test_s_constellation_step_in_standalone_excluded_within_2s(s_run):
+    """GIVEN the corrections stopped (standalone after the 20 s age limit) WHEN a 30 m clock step
+    hits one satellite in space (both receivers see it; no correction removes it) THEN the
+    standalone filter excludes that satellite within 2 s (issue 7's satellite-fault bound), flags
+    GPS_GLITCH, keeps the error inside 3 sigma + 1 m, and stays standalone (no false DGPS)."""
+    r = s_run
+    t0, t1 = _window(S_TIMELINE, "sat_clock_step")
+    w = r.w(t0 - 4.0, t0)
+    assert w.any() and all("standalone" in f for f in np.array(r.flags, dtype=object)[w])
+    t_ex = r.text_at(f"G{P_STEP:02d} excluded", t0)
+    t_gl = r.tl.first("ESTIMATOR_STATUS", lambda m: m.flags & GLITCH, t0)
+    assert t_ex is not None and t_gl is not None, r.texts_in(t0, t1)
+    alert = max(t_ex, t_gl) - t0
+    assert alert <= SAT_ALERT_S
+    assert r.bound_excess(t0, t1) <= MARGIN_M
+    _record("constellation sat_clock_step in standalone", alert_s=round(alert, 2),
+            max_h_err_m=round(r.max_err(t0, t1), 2))
