@@ -45,7 +45,7 @@ import sys
 import threading
 import time
 from collections import Counter
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +59,7 @@ from nav_computer.drivers.can_imu import CanImuDriver
 from nav_computer.drivers.rtcm import RtcmDriver
 from nav_computer.drivers.ubx import UbxDriver
 from nav_computer.estimators import EstimatorConfig, HatchBank, make_estimator
+from nav_computer.estimators.checks import StuckDetector
 from nav_computer.estimators.imu_checks import ImuChecks
 from nav_computer.horizon import FusionHorizon, OutputPredictor, time_key_us
 from nav_computer.mavlink_out import GpsRaw, MavlinkOut, NavStatus
@@ -110,6 +111,17 @@ def default_params(sc: Scenario) -> tuple[NavParams, EstimatorConfig]:
     est = EstimatorConfig(gate_sigma=sc.nav.gate_sigma,
                           lever_arm_body_m=tuple(sc.aircraft.lever_arm_body_m))
     return nav, est
+
+
+@dataclass
+class _BiasWatchState:
+    """``NavComputer._bias_watch``'s counters at the last fused epoch it judged."""
+    epochs: int = 0
+    fused: int = 0
+    rejected: int = 0
+    offered: int = 0
+    run: int = 0  # consecutive bad DGPS epochs
+    last_t: float = -1e18  # when the bias uncertainty was last raised (GPS s)
 
 
 class EpochTrack:
@@ -229,6 +241,10 @@ class NavComputer:
         self.imu_checks = ImuChecks(scenario.imu.rate_hz)
         self._imu_span = {"raw_prev": None, "hold_since": {"accel": None, "gyro": None}, "gaps": 0,
                           "gap_max_s": 0.0}
+        self._bias_watch_state = _BiasWatchState()
+        self._bias_track: list[list[float]] = []  # [t, ba xyz, bg xyz] once per fused epoch
+        self._stuck_det = StuckDetector()  # frozen GNSS data (checks.StuckDetector)
+        self._integrity_flags: frozenset[str] = frozenset()  # estimator flags with a STATUSTEXT
 
     # ------------------------------------------------------------------ wires in
     def on_can(self, msg) -> ImuSample | None:
@@ -398,36 +414,33 @@ class NavComputer:
         contradicted (a bias or scale step the bias states were too sure to learn): raise the
         bias uncertainty (PX4 EKF2 habit, ``ekf_predict.CovariancePredictor.inflate_biases``),
         at most once per BIAS_WATCH_HOLD_S, STATUSTEXT."""
-        n = self.fusion["gnss_epochs_fused"]
-        bw = self._imu_span.setdefault("bias_watch", {"n": 0, "run": 0, "last_t": -1e18, "fused": 0})
-        if n == bw["n"]:
-            return
-        bw["n"] = n
-        est = self.estimator
-        if hasattr(est, "ba") and hasattr(est, "bg"):  # the bias estimates, once per epoch (report)
-            tr = self._imu_span.setdefault("bias_track", [])
-            if len(tr) < 4000:
-                tr.append([round(self._last_pred_t - self.start_gps_s, 3)]
-                          + [float(x) for x in est.ba] + [float(x) for x in est.bg])
         fz = self.fusion
-        d_fused = fz["innovations_fused"] - bw["fused"]
-        d_rej = fz["innovations_rejected"] - bw.get("rejected", 0)
-        d_off = fz["pseudoranges_offered"] - bw.get("offered", 0)
-        bw["fused"], bw["rejected"], bw["offered"] = (fz["innovations_fused"], fz["innovations_rejected"],
-                                                      fz["pseudoranges_offered"])
+        bw = self._bias_watch_state
+        if fz["gnss_epochs_fused"] == bw.epochs:
+            return
+        bw.epochs = fz["gnss_epochs_fused"]
+        est = self.estimator
+        if hasattr(est, "ba") and hasattr(est, "bg") and len(self._bias_track) < 4000:
+            self._bias_track.append([round(self._last_pred_t - self.start_gps_s, 3)]
+                                    + [float(x) for x in est.ba] + [float(x) for x in est.bg])
+        d_fused = fz["innovations_fused"] - bw.fused
+        d_rej = fz["innovations_rejected"] - bw.rejected
+        d_off = fz["pseudoranges_offered"] - bw.offered
+        bw.fused, bw.rejected, bw.offered = (fz["innovations_fused"], fz["innovations_rejected"],
+                                             fz["pseudoranges_offered"])
         # an IMU error shows on most ranges at once (a satellite fault on one: RAIM's business):
         # the epoch refused whole, or at least half of its innovations rejected
         bad = d_off > 0 and (d_fused == 0 or d_rej >= 0.5 * d_off)
         # only against DGPS fixes: standalone innovations are large from the GNSS errors
         # themselves (SA, broadcast orbits), not from the IMU (measured: inflating then
         # worsened a later 30 s coast from 6.5 to 11.5 m)
-        bw["run"] = bw["run"] + 1 if bad and self._mode == "dgps" else 0
+        bw.run = bw.run + 1 if bad and self._mode == "dgps" else 0
         cov = getattr(self.estimator, "cov", None)
         t = self._last_pred_t
-        if (bw["run"] >= BIAS_WATCH_EPOCHS and hasattr(cov, "inflate_biases")
-                and t - bw["last_t"] >= BIAS_WATCH_HOLD_S):
-            bw["last_t"] = t
-            bw["run"] = 0
+        if (bw.run >= BIAS_WATCH_EPOCHS and hasattr(cov, "inflate_biases")
+                and t - bw.last_t >= BIAS_WATCH_HOLD_S):
+            bw.last_t = t
+            bw.run = 0
             cov.inflate_biases(*BIAS_WATCH_INFLATE)
             self._event(t, "imu:bias_inconsistent", "IMU bias inconsistent: uncertainty raised",
                         SEVERITY_WARNING)
@@ -511,11 +524,7 @@ class NavComputer:
             self.mav.leap_s = int(rawx.leap_s)
         # frozen data (every pseudorange bit-identical while the tag advances): not fused,
         # flagged, the mode coasts (checks.StuckDetector)
-        det = self.__dict__.get("_stuck_det")
-        if det is None:
-            from nav_computer.estimators.checks import StuckDetector
-
-            det = self.__dict__["_stuck_det"] = StuckDetector()
+        det = self._stuck_det
         was = det.stuck
         if det.offer(t_s, {m.sv_id: m.pr_m for m in rawx.meas if m.gnss_id == 0 and m.pr_valid}):
             self.fusion["rover_epochs_stuck"] += 1
@@ -679,8 +688,7 @@ class NavComputer:
             mode = "standalone"
         else:
             mode = self._mode if self._mode != "init" else "standalone"
-        det = self.__dict__.get("_stuck_det")
-        if det is not None and det.stuck and mode in ("dgps", "standalone"):
+        if self._stuck_det.stuck and mode in ("dgps", "standalone"):
             mode = "coasting"  # frozen GNSS data is not fused: the INS coasts
         if mode != self._mode:
             old, self._mode = self._mode, mode
@@ -703,10 +711,10 @@ class NavComputer:
                         SEVERITY_NOTICE)
         self._excluded = ex
         # estimator integrity flags (gnss_control): STATUSTEXT on each change
-        prev = self.__dict__.get("_integrity_flags", frozenset())
+        prev = self._integrity_flags
         now = frozenset(x for x in f if x in _INTEGRITY_TEXTS)
         if now != prev:
-            self.__dict__["_integrity_flags"] = now
+            self._integrity_flags = now
             for name in sorted(now ^ prev):
                 on, off, sev = _INTEGRITY_TEXTS[name]
                 if name in now:
@@ -857,7 +865,7 @@ class NavComputer:
             "fault_commands": dict(self.fault_commands),
             "imu_checks": {**self.imu_checks.report(), "gaps_spanned": self._imu_span["gaps"],
                            "gap_max_s": self._imu_span["gap_max_s"],
-                           "bias_track_t_ba_bg": self._imu_span.get("bias_track", []),
+                           "bias_track_t_ba_bg": self._bias_track,
                            "unmeasured_s": getattr(getattr(self.estimator, "cov", None), "unmeasured_s", None)},
         }
 
@@ -878,6 +886,9 @@ class LiveLoop:
         # issue 7 partition of this node (archytas.faults.zenoh_link.PartitionGate): UBX / RTCM
         # samples dropped while the bench clock is inside the fault; lockstep acks keep flowing
         self.partition = partition
+        # applied in push_rover / push_base at the data's measurement time: deterministic in
+        # fast mode, where the node's own clock may lag the sources by up to the lockstep window
+        nc.partition = partition
         # lockstep: the GNSS sources whose acks cap the horizon (rule 6 of nav_computer.horizon)
         self.gnss_sources = tuple(gnss_sources)
         self._through: dict[str, float] = {}
@@ -946,10 +957,6 @@ class LiveLoop:
             self.last_can_wall = time.monotonic()
             return nc.on_can(payload)
         if kind in ("ubx", "rtcm"):
-            # a partition of this node (issue 7) is applied in push_rover / push_base at the data's
-            # measurement time: deterministic in fast mode, where the node's own clock may lag
-            # the sources by up to the lockstep window
-            nc.partition = self.partition
             if kind == "ubx":
                 nc.on_ubx(payload)
             else:

@@ -139,27 +139,45 @@ def best_subset(los: np.ndarray, k: int) -> list[int]:
     return idx
 
 
-def doppler_velocity(sats: EpochSats, rx_enu_m: np.ndarray,
-                     sigma_mps: float = DOPPLER_SIGMA_MPS) -> tuple[np.ndarray, np.ndarray] | None:
-    """Receiver velocity from the Doppler range rates (least squares, n >= 5 for a variance
-    factor): rate_i = e_i . (v_sat,i - v_rx) + drift, so rate_i - e_i . v_sat,i = [-e_i, 1] [v; d].
-    Returns (v_enu (3,), covariance (3, 3) scaled by the a-posteriori variance factor >= 1)."""
+def _range_rate_system(sats: EpochSats, rx_enu_m: np.ndarray):
+    """The range-rate model rate_i = e_i . (v_sat,i - v_rx) + drift as a linear system
+    y = G [v; d] (G = [-e_i, 1]): (G, y) for every satellite and the indices with a finite
+    range rate, or None (no range rates, or fewer than 5)."""
     rr = sats.range_rate_mps
     if rr is None:
         return None
-    ok = np.isfinite(rr)
-    if int(ok.sum()) < 5:
+    ok = np.flatnonzero(np.isfinite(rr))
+    if len(ok) < 5:
         return None
-    _, los = ranges_los(rx_enu_m, sats.pos_enu_m[ok])
-    g = design_matrix(los)
-    y = rr[ok] - np.einsum("ij,ij->i", los, sats.vel_enu_mps[ok])
+    _, los = ranges_los(rx_enu_m, sats.pos_enu_m)
+    return design_matrix(los), rr - np.einsum("ij,ij->i", los, sats.vel_enu_mps), ok
+
+
+def _solve_velocity(g: np.ndarray, y: np.ndarray, sigma_mps: float):
+    """Least squares of y = G x: (x, (G^T G)^-1, residuals, weighted residual sum), or None."""
     try:
         ninv = np.linalg.inv(g.T @ g)
     except np.linalg.LinAlgError:
         return None
     x = ninv @ (g.T @ y)
     res = y - g @ x
-    vf = max(1.0, float(res @ res) / (sigma_mps**2 * (len(y) - 4)))
+    return x, ninv, res, float(res @ res) / sigma_mps**2
+
+
+def doppler_velocity(sats: EpochSats, rx_enu_m: np.ndarray,
+                     sigma_mps: float = DOPPLER_SIGMA_MPS) -> tuple[np.ndarray, np.ndarray] | None:
+    """Receiver velocity from the Doppler range rates (least squares, n >= 5 for a variance
+    factor): rate_i = e_i . (v_sat,i - v_rx) + drift, so rate_i - e_i . v_sat,i = [-e_i, 1] [v; d].
+    Returns (v_enu (3,), covariance (3, 3) scaled by the a-posteriori variance factor >= 1)."""
+    sys_ = _range_rate_system(sats, rx_enu_m)
+    if sys_ is None:
+        return None
+    g_all, y_all, ok = sys_
+    sol = _solve_velocity(g_all[ok], y_all[ok], sigma_mps)
+    if sol is None:
+        return None
+    x, ninv, _, wssr = sol
+    vf = max(1.0, wssr / (len(ok) - 4))
     return x[:3], ninv[:3, :3] * sigma_mps**2 * vf
 
 
@@ -179,27 +197,19 @@ def doppler_fix(sats: EpochSats, rx_enu_m: np.ndarray, sigma_mps: float,
     (w-test) left out once (n >= 6); still failing -> None (not used).  n >= 5."""
     from nav_computer.estimators.checks import chi2_threshold
 
-    rr = sats.range_rate_mps
-    if rr is None:
+    sys_ = _range_rate_system(sats, rx_enu_m)
+    if sys_ is None:
         return None
-    ok = np.flatnonzero(np.isfinite(rr))
-    if len(ok) < 5:
-        return None
-    _, los_all = ranges_los(rx_enu_m, sats.pos_enu_m)
-    y_all = rr - np.einsum("ij,ij->i", los_all, sats.vel_enu_mps)
-    g_all = design_matrix(los_all)
+    g_all, y_all, ok = sys_
     idx = list(ok)
     excluded: list[int] = []
     while True:
-        g, y = g_all[idx], y_all[idx]
-        try:
-            ninv = np.linalg.inv(g.T @ g)
-        except np.linalg.LinAlgError:
+        g = g_all[idx]
+        sol = _solve_velocity(g, y_all[idx], sigma_mps)
+        if sol is None:
             return None
-        x = ninv @ (g.T @ y)
-        res = y - g @ x
+        x, ninv, res, wssr = sol
         n = len(idx)
-        wssr = float(res @ res) / sigma_mps**2
         if wssr <= chi2_threshold(n - 4, p_false_alarm):
             vf = max(1.0, wssr / (n - 4))
             return DopplerFix(x[:3], ninv[:3, :3] * sigma_mps**2 * vf, vf, tuple(excluded))
