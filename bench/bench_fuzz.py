@@ -269,7 +269,7 @@ def _flood_zenoh_shim(sc, n: int) -> dict:
 def _flood_liveloop(n: int) -> dict:
     import queue as q
 
-    from nav_computer.node import LiveLoop
+    from nav_computer.live import LiveLoop
 
     class _NC:  # only what LiveLoop's constructor touches is needed for enqueue
         pass

@@ -5,7 +5,7 @@
     python -m bench.bench_nav_replay --latency ...   (the same)
 
 What runs where (three processes' worth of work, as in a bench run):
-- a child process is the nav computer: ``nav_computer.node.LiveLoop`` (the live node's CAN
+- a child process is the nav computer: ``nav_computer.live.LiveLoop`` (the live node's CAN
   reader thread + one processing thread) around a ``NavComputer`` on a private loopback CAN
   channel, MAVLink ``udpout`` to this process; its GNSS wires (rover RXM-RAWX, base RTCM 3) are
   enqueued at their wall time as the Zenoh callbacks would (no router: the bench measures the
@@ -60,7 +60,8 @@ def _sleep_until(t: float) -> None:
 
 def child(a) -> int:
     from archytas.bus.can_bus import open_can_bus
-    from nav_computer.node import LiveLoop, NavComputer
+    from nav_computer.core import NavComputer
+    from nav_computer.live import LiveLoop
     from tests.helpers.nav_wiresim import WireSim, scenario
 
     sc = scenario()
@@ -91,7 +92,7 @@ def child(a) -> int:
     rep = nc.report()
     nc.close()
     bus.shutdown()
-    cost = np.array(nc._imu_cost_ns) / 1e3
+    cost = np.array(nc.imu_cost_ns) / 1e3
     print(json.dumps({"samples": rep["wires"]["can"]["samples"],
                       "rejected": rep["wires"]["can"]["frames_rejected"],
                       "late": rep["horizon"]["late"], "queue_dropped": dict(loop.dropped),

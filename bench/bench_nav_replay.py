@@ -109,7 +109,7 @@ def bench_replay(a) -> None:
         rss, proc_wall = _replay_process(run, a.estimator, Path(d) / "proc")
     t_import = _import_time()
     n = rep["wires"]["can"]["samples"]
-    cost = np.array(nc._imu_cost_ns) / 1e3
+    cost = np.array(nc.imu_cost_ns) / 1e3
     us = 1e6 / n
     print(f"estimator {a.estimator}{' + MAVLink' if a.mavlink else ''}: {a.duration:.0f} s of sim, "
           f"{n} IMU samples ({rep['wires']['can']['frames_received']} CAN frames), "

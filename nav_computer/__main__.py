@@ -1,8 +1,8 @@
 """``python -m nav_computer [--estimator E] [--mavlink ENDPOINT ...]`` plus the common node flags
-(``archytas.node``): the live navigation computer (``nav_computer.node.main``)."""
+(``archytas.node``): the live navigation computer (``nav_computer.live.main``)."""
 
 from archytas.node import run_node
-from nav_computer.node import main
+from nav_computer.live import main
 
 
 def _extra(p) -> None:

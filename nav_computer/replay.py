@@ -33,8 +33,9 @@ from typing import Any
 
 from archytas.scenario import apply_overrides, load_scenario
 from archytas.wirelog import BASE_RTCM3, CAN_LOG, ROVER_UBX, iter_can_log
+from nav_computer.core import NavComputer
 from nav_computer.estimators import EstimatorConfig
-from nav_computer.node import NavComputer, default_params
+from nav_computer.tuning import default_params
 
 
 def _read(path: Path) -> bytes:

@@ -108,3 +108,22 @@ class Estimator(Protocol):
     def set_config(self, config) -> None:
         """Apply a new ``EstimatorConfig`` from now on (MAVLink PARAM_SET): gates, noise
         densities and integrity settings at the next step, designs at the next epoch."""
+
+    def mark_unmeasured(self, dt_s: float, accel_hold_s: float, gyro_hold_s: float) -> None:
+        """The next ``dt_s`` of prediction runs on an input that was not measured (an IMU gap
+        or a held sensor, unmeasured for ``*_hold_s`` so far): the covariance grows with it.
+        An estimator without an IMU error model ignores it."""
+
+    def unmeasured_s(self) -> float | None:
+        """Total time predicted on unmeasured input (None: not modelled)."""
+
+    def bias_estimates(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Accelerometer and gyro bias estimates (body, m/s^2 and rad/s); None if not
+        estimated."""
+
+    def raise_bias_uncertainty(self, accel_sigma_mps2: float, gyro_sigma_radps: float) -> bool:
+        """Add these 1-sigma to the bias uncertainty (the IMU error model was contradicted);
+        False when the estimator has no bias states."""
+
+    def last_clock_jump_m(self) -> float:
+        """The size of the newest receiver clock jump the estimator reset its clock for."""

@@ -1,7 +1,7 @@
 """The installed IMU's datasheet: the figures a vendor publishes and an integrator tunes the
 navigation filter from (never the emulator's random draws).  One table, shared by the IMU
 emulator (``emulators.imu_can.grades`` builds its error model on these figures) and by the nav
-computer (``nav_computer.node.default_params``: the EKF's process noise is never tighter than the
+computer (``nav_computer.tuning.default_params``: the EKF's process noise is never tighter than the
 datasheet of the IMU on the wire).
 
 Units SI: rad/s, m/s^2; densities per sqrt(Hz) (IEEE Std 952-1997 Annex C).  Sources by grade

@@ -165,6 +165,24 @@ class ComplementaryEstimator:
                    C_MPS**2 * config.clock_s2_per_s)
         self._cache.clear()
 
+    # ---------------------------------------------------------------- the node's interface
+    # The seed's design models neither IMU gaps nor gyro/accelerometer biases as the EKF does:
+    # its covariance comes from its own design (eq. 4.7 / 4.9), not from a strapdown error model.
+    def mark_unmeasured(self, dt_s: float, accel_hold_s: float, gyro_hold_s: float) -> None:
+        return None
+
+    def unmeasured_s(self) -> float | None:
+        return None
+
+    def bias_estimates(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return None
+
+    def raise_bias_uncertainty(self, accel_sigma_mps2: float, gyro_sigma_radps: float) -> bool:
+        return False
+
+    def last_clock_jump_m(self) -> float:
+        return self.control.last_clock_jump_m
+
     # ---------------------------------------------------------------- predict (IMU rate)
     def predict(self, imu: ImuSample) -> None:
         dt = imu.dt_s

@@ -82,6 +82,23 @@ class EkfEstimator:
         self.control.set_config(config)
         self.lever_body_m = np.array(config.lever_arm_body_m, dtype=float)
 
+    # ---------------------------------------------------------------- the node's interface
+    def mark_unmeasured(self, dt_s: float, accel_hold_s: float, gyro_hold_s: float) -> None:
+        self.cov.unmeasured(dt_s, accel_hold_s, gyro_hold_s)
+
+    def unmeasured_s(self) -> float | None:
+        return self.cov.unmeasured_s
+
+    def bias_estimates(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return np.array(self.ba, dtype=float), np.array(self.bg, dtype=float)
+
+    def raise_bias_uncertainty(self, accel_sigma_mps2: float, gyro_sigma_radps: float) -> bool:
+        self.cov.inflate_biases(accel_sigma_mps2, gyro_sigma_radps)
+        return True
+
+    def last_clock_jump_m(self) -> float:
+        return self.control.last_clock_jump_m
+
     # ---------------------------------------------------------------- predict
     def predict(self, imu: ImuSample) -> None:
         self._t_s = imu.t_s

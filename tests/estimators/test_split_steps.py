@@ -1,6 +1,6 @@
 """Irregular and tiny prediction steps, as the nav computer makes them: when a GNSS epoch falls
 between two IMU samples the state is predicted to the epoch with the next sample's rates (zero-
-order hold) and then on to the sample (nav_computer/node.py ``_predict_to``).  Reference: the same
+order hold) and then on to the sample (``ImuPropagation.predict_to``).  Reference: the same
 run predicted in whole steps -- splitting a step changes the integration only by the held rates
 over the part (second order in the step), so the solutions agree to millimetres."""
 

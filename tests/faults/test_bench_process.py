@@ -36,7 +36,7 @@ from tests.helpers.bench_faults import ABS, GPS, GYRO, Tlog, _errors, _record, _
 pytestmark = [pytest.mark.integration, pytest.mark.bench]
 
 GNSS_INTERVAL_S = 1.0  # scenarios/approach.toml gnss.rate_hz = 1
-GNSS_LOST_AFTER_S = 1.5 * GNSS_INTERVAL_S  # nav_computer.node.GNSS_LOST_EPOCHS
+GNSS_LOST_AFTER_S = 1.5 * GNSS_INTERVAL_S  # nav_computer.watchdog.GNSS_LOST_EPOCHS
 
 
 def _pf(run_dir: Path, rep: dict) -> list[dict]:

@@ -201,7 +201,7 @@ def test_stream_table_is_bounded():
 # signed
 
 def _nav(tmp_path, gcs_port: int, key: bytes | None, sink, extra: list[str] = ()):
-    from nav_computer.node import NavComputer
+    from nav_computer.core import NavComputer
     from nav_computer.output import TangentPlane
     from tests.helpers.nav_wiresim import FakeEstimator, WireSim, feed, scenario
 

@@ -237,6 +237,25 @@ class FakeEstimator:
                                  float(r), s.sigma_m**2, float(r * r / (25 * s.sigma_m**2)),
                                  True, False) for s, r in zip(sats, res, strict=False)]
 
+    # the rest of the protocol: a snapshot fix has no IMU error model and takes no parameters
+    def set_config(self, config) -> None:
+        return None
+
+    def mark_unmeasured(self, dt_s: float, accel_hold_s: float, gyro_hold_s: float) -> None:
+        return None
+
+    def unmeasured_s(self) -> float | None:
+        return None
+
+    def bias_estimates(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return None
+
+    def raise_bias_uncertainty(self, accel_sigma_mps2: float, gyro_sigma_radps: float) -> bool:
+        return False
+
+    def last_clock_jump_m(self) -> float:
+        return 0.0
+
     def solution(self) -> NavSolution:
         return NavSolution(self.t, self.pos.copy(), self.r.T @ np.array([50.0, 0.0, 0.0]),
                            0.0, 0.0, math.pi / 2, np.eye(3), np.eye(3), self.clock,

@@ -12,8 +12,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from nav_computer.node import NavComputer, default_params
+from nav_computer.core import NavComputer
 from nav_computer.output import TangentPlane
+from nav_computer.tuning import default_params
 from tests.helpers.nav_wiresim import FakeEstimator, WireSim, feed, scenario
 
 DURATION_S = 60.0

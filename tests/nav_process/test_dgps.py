@@ -13,9 +13,10 @@ import pytest
 
 from archytas.contracts.rtcm3 import RtcmDecoder
 from archytas.contracts.ubx import UbxDecoder
+from nav_computer.core import NavComputer
 from nav_computer.dgps import DgpsCorrector
-from nav_computer.node import NavComputer, default_params
 from nav_computer.output import TangentPlane
+from nav_computer.tuning import default_params
 from tests.helpers.nav_wiresim import FakeEstimator, WireSim, feed, scenario
 
 

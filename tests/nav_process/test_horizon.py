@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
+from nav_computer.core import NavComputer
 from nav_computer.horizon import FusionHorizon, OutputPredictor
-from nav_computer.node import NavComputer
 from nav_computer.output import TangentPlane
 from nav_computer.types import ImuSample, NavSolution
 from tests.helpers.nav_wiresim import FakeEstimator, WireSim, feed, scenario

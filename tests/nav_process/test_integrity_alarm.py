@@ -18,9 +18,11 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mav2
 
 from archytas.contracts.nav_csv import NAV_COLUMNS
+from nav_computer.core import NavComputer
 from nav_computer.mavlink_out import estimator_flags
-from nav_computer.node import SEVERITY_NOTICE, SEVERITY_WARNING, NavComputer, default_params
+from nav_computer.modes import SEVERITY_NOTICE, SEVERITY_WARNING
 from nav_computer.output import TangentPlane
+from nav_computer.tuning import default_params
 from tests.helpers.nav_wiresim import FakeEstimator, WireSim, feed, scenario
 
 

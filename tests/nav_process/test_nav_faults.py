@@ -19,9 +19,10 @@ from pymavlink.dialects.v20 import common as mav2  # noqa: E402
 
 from archytas.contracts.faults import decode_command  # noqa: E402
 from archytas.mavlink_security import mavlink2_connection, passphrase_to_key  # noqa: E402
+from nav_computer.core import NavComputer  # noqa: E402
 from nav_computer.mavlink_out import NavStatus, estimator_flags  # noqa: E402
-from nav_computer.node import CLOCK_LAG_ALLOW_S, GNSS_LOST_EPOCHS, NavComputer  # noqa: E402
 from nav_computer.output import NAV_COLUMNS, NavOutputFiles, TangentPlane  # noqa: E402
+from nav_computer.watchdog import GNSS_LOST_EPOCHS  # noqa: E402
 from tests.helpers.nav_wiresim import FakeEstimator, WireSim, feed, scenario  # noqa: E402
 
 
@@ -142,9 +143,9 @@ def test_wire_watchdog_flags_imu_and_gnss_loss_and_clears(tmp_path):
     assert not nc.status().imu_lost and nc.status().gps_healthy
     t_last = nc.horizon.newest_imu_s
     # GIVEN the CAN stream stops; WHEN the bench clock moves 0.19 s then 0.21 s on
-    nc.on_clock(t_last + 0.19 + CLOCK_LAG_ALLOW_S)
+    nc.on_clock(t_last + 0.19)
     assert not nc.status().imu_lost  # 0.2 s bound
-    nc.on_clock(t_last + 0.21 + CLOCK_LAG_ALLOW_S)
+    nc.on_clock(t_last + 0.21)
     st = nc.status()
     assert st.imu_lost
     assert [e["text"] for e in nc.events][-1] == "IMU lost: no CAN samples"

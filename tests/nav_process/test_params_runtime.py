@@ -15,7 +15,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mav2
 
-from nav_computer.node import NavComputer
+from nav_computer.core import NavComputer
 from tests.helpers.nav_wiresim import WireSim, feed, scenario
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nav_computer.node import NavComputer
+from nav_computer.core import NavComputer
 from nav_computer.replay import main as replay_main
 from nav_computer.replay import replay_run
 from tests.helpers.nav_wiresim import WireSim, feed, scenario

@@ -1,0 +1,271 @@
+"""The live navigation computer process (``python -m nav_computer``): ``open_can_bus()`` and a
+Zenoh client subscribed to ``keys.ROVER_UBX`` and ``keys.BASE_RTCM3`` (never ``keys.TRUTH``).
+
+``LiveLoop``: the CAN reader thread and the Zenoh callbacks only enqueue into one bounded queue;
+one processing loop owns every piece of state (bench/bench_nav_latency.py drives the same class:
+IMU-to-MAVLink latency p50 ~0.6 ms, p99 ~3 ms).  Lockstep: acks the sim time of the newest IMU
+sample processed (GPS s - scenario start); exits when the flight node said Done and the final
+time has been processed.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import queue
+import select
+import sys
+import threading
+import time
+from collections import Counter
+
+from nav_computer.core import NavComputer
+from nav_computer.types import ImuSample
+
+NODE = "nav_computer"
+
+QUEUE_MAX = 100_000
+
+
+class LiveLoop:
+    """The live node's threading: the CAN reader thread and the GNSS callbacks only enqueue
+    (``enqueue``), one processing thread (the caller of ``step``) owns the ``NavComputer``.
+    Used by ``main`` and by bench/bench_nav_latency.py (the same code path)."""
+
+    def __init__(self, nc: NavComputer, bus, queue_max: int = QUEUE_MAX,
+                 gnss_sources: tuple[str, ...] = (), partition=None):
+        self.nc = nc
+        # a partition of this node (archytas.faults.zenoh_link.PartitionGate): UBX / RTCM
+        # samples dropped while the bench clock is inside the fault; lockstep acks keep flowing
+        self.partition = partition
+        # applied in push_rover / push_base at the data's measurement time: deterministic in
+        # fast mode, where the node's own clock may lag the sources by up to the lockstep window
+        nc.partition = partition
+        # lockstep: the GNSS sources whose acks cap the horizon (rule 6 of nav_computer.horizon)
+        self.gnss_sources = tuple(gnss_sources)
+        self._through: dict[str, float] = {}
+        self.can_enqueued = 0  # written by the CAN reader thread only
+        self.can_processed = 0  # written by the processing thread only
+        self.bus = bus
+        self.q: queue.Queue = queue.Queue(maxsize=queue_max)
+        self.dropped: Counter[str] = Counter()
+        self.stop_event = threading.Event()
+        self.last_can_wall = time.monotonic()
+        self.imu_clock_s = -1.0  # newest imu_can lockstep ack (sim s)
+        self.realtime_watchdog = not gnss_sources  # no lockstep: the wall clock drives the watchdog
+        self._reader = threading.Thread(target=self._can_reader, name="can-reader", daemon=True)
+
+    def enqueue(self, kind: str, payload) -> None:
+        try:
+            self.q.put((kind, payload), timeout=1.0)
+        except queue.Full:
+            self.dropped[kind] += 1
+
+    def _can_reader(self) -> None:
+        bus = self.bus
+        while not self.stop_event.is_set():
+            try:
+                msg = bus.recv(timeout=0.1)
+            except Exception:  # noqa: BLE001 -- a broken frame or a closing bus: keep reading
+                continue
+            if msg is not None:
+                self.can_enqueued += 1  # before the queue: pending from now until processed
+                self.enqueue("can", msg)
+
+    def can_pending(self) -> bool:
+        """CAN frames not yet processed: queued, or still in the bus socket.  The IMU's ack can
+        overtake its frames (Zenoh vs the CAN reader thread); the IMU is judged against that
+        clock only when nothing of it is pending, so there is no allowance to tune."""
+        if self.can_enqueued != self.can_processed:
+            return True
+        try:
+            fd = self.bus.fileno()
+        except (AttributeError, NotImplementedError, OSError):
+            return False
+        try:
+            return bool(select.select([fd], [], [], 0)[0])
+        except (OSError, ValueError):
+            return False
+
+    def start(self) -> None:
+        # everything built so far (modules, scenario, designs) leaves the collector's scans:
+        # a full collection then walks only what navigation allocates (a latency measure)
+        gc.collect()
+        gc.freeze()
+        # the CAN reader thread waits at most 1 ms (not CPython's 5 ms) for the GIL while the
+        # processing thread computes (a GNSS epoch's fusion takes ~2 ms)
+        sys.setswitchinterval(0.001)
+        self._reader.start()
+
+    def step(self, timeout: float = 0.05) -> ImuSample | None:
+        """Process one queued item (or poll MAVLink when idle); the IMU sample it completed."""
+        nc = self.nc
+        try:
+            kind, payload = self.q.get(timeout=timeout)
+        except queue.Empty:
+            kind = None
+        if kind == "can":
+            self.can_processed += 1
+            self.last_can_wall = time.monotonic()
+            return nc.on_can(payload)
+        if kind in ("ubx", "rtcm"):
+            if kind == "ubx":
+                nc.on_ubx(payload)
+            else:
+                nc.on_rtcm(payload)
+        elif kind == "ack":
+            node, sim_t = payload
+            if node == "imu_can":
+                # the IMU emulator has sent every frame up to sim_t (they were queued before this
+                # ack): the bench clock for the wire watchdog while the CAN stream is silent
+                if sim_t >= 0.0:
+                    self.imu_clock_s = max(self.imu_clock_s, sim_t)
+                    if not self.can_pending():
+                        nc.on_clock(nc.start_gps_s + sim_t)
+                return None
+            if sim_t >= 0.0 and sim_t > self._through.get(node, -1.0):
+                self._through[node] = sim_t
+                if len(self._through) == len(self.gnss_sources):
+                    nc.set_sources_through(nc.start_gps_s + min(self._through.values()))
+        elif kind is None and self.realtime_watchdog and nc.horizon.newest_imu_s is not None:
+            nc.on_clock(nc.horizon.newest_imu_s + (time.monotonic() - self.last_can_wall))
+            if nc.mav is not None:
+                nc.mav.poll()
+        elif nc.mav is not None:
+            nc.mav.poll()
+        return None
+
+    def stop(self) -> None:
+        self.stop_event.set()
+        self._reader.join(timeout=1.0)
+
+
+def main(ctx, args=None) -> int:
+    """Live node: ``python -m nav_computer`` (see ``__main__``)."""
+    from archytas.bus.can_bus import open_can_bus
+    from archytas.bus.zenoh_bus import open_client, reliable_publisher
+    from archytas.clock import LockstepClient
+    from archytas.contracts import keys
+    from nav_computer.mavlink_out import default_endpoints
+
+    sc = ctx.scenario
+    estimator = getattr(args, "estimator", None) or sc.nav.estimator
+    endpoints = list(getattr(args, "mavlink", None) or [])
+    if not endpoints:
+        endpoints = default_endpoints(dict(os.environ))
+    session = open_client(ctx.zenoh_endpoint)
+    log_pub = reliable_publisher(session, f"{keys.LOG}/{NODE}")
+
+    def sink(ev: dict) -> None:
+        import json
+
+        try:
+            log_pub.put(json.dumps(ev).encode())
+        except Exception:  # noqa: BLE001 -- a log line must never stop navigation
+            pass
+
+    from archytas.mavlink_security import key_from_env
+
+    restart = int(os.environ.get("ARCHYTAS_RESTART", "0") or 0)
+    fault_pub = reliable_publisher(session, keys.FAULT_CMD)
+
+    def fault_sink(payload: bytes) -> None:
+        fault_pub.put(payload)
+
+    nc = NavComputer(sc, estimator, ctx.run_dir, mavlink_endpoints=endpoints, event_sink=sink,
+                     signing_key=key_from_env(), fault_sink=fault_sink, restart=restart)
+    bus = open_can_bus()
+    gnss_sources = ("gps_receiver", "reference_station") if ctx.lockstep else ()
+    from archytas.faults import FaultBoard
+    from archytas.faults.zenoh_link import PartitionGate
+
+    board = FaultBoard(NODE, sc, session)  # the faults this node applies: zenoh partition
+    loop = LiveLoop(nc, bus, gnss_sources=gnss_sources, partition=PartitionGate(board))
+    if gnss_sources:
+        nc.horizon.through_s = -1.0  # nothing is released before the sources have said how far
+
+    def on_ack(sample) -> None:
+        from archytas.contracts.clock import Ack
+
+        try:
+            a = Ack.decode(sample.payload.to_bytes())
+        except (ValueError, KeyError, TypeError):
+            return
+        loop.enqueue("ack", (a.node, a.sim_time_s))
+
+    import zenoh
+
+    def direct(cb):
+        # zenoh-python runs a plain Python callback on a thread of its own per subscriber, which
+        # loses the order *between* subscribers; called directly on the receiving task instead,
+        # a source's ack is enqueued after the frames it published before it (horizon rule 6).
+        # The callbacks only enqueue.
+        return zenoh.handlers.Callback(cb, indirect=False)
+
+    subs = [
+        session.declare_subscriber(keys.ROVER_UBX,
+                                   direct(lambda s: loop.enqueue("ubx", s.payload.to_bytes()))),
+        session.declare_subscriber(keys.BASE_RTCM3,
+                                   direct(lambda s: loop.enqueue("rtcm", s.payload.to_bytes()))),
+    ] + [session.declare_subscriber(keys.ack_key(n), direct(on_ack))
+         for n in gnss_sources + (("imu_can",) if ctx.lockstep else ())]
+    loop.start()
+    # restarted by the launcher (process_kill): the client announces the resume ack it was given
+    # (the killed process's last ack on the bus + the window) instead of READY, so the bench,
+    # stalled on the dead process, goes on; frames sent while it was dead are lost
+    client = LockstepClient(session, NODE)
+    start = nc.start_gps_s
+    half_dt = 0.5 / sc.imu.rate_hz
+    acked = [client.last_acked_s]
+
+    def ack(sim_t: float, force: bool = False) -> None:
+        if sim_t <= acked[0] and not force:
+            return
+        client.ack(sim_t, force=force)
+        acked[0] = max(acked[0], client.last_acked_s)
+
+    print(f"{NODE}: estimator {estimator}, MAVLink -> {', '.join(endpoints)}"
+          f"{f', restart {restart}' if restart else ''}", flush=True)
+    try:
+        while True:
+            s = loop.step()
+            if s is not None:
+                ack(s.t_s - start)
+            elif ctx.lockstep and loop.imu_clock_s > acked[0] and not loop.can_pending():
+                # every frame the IMU sent up to its ack has been processed (or was lost on a
+                # silent bus): ack the IMU's clock, not only sample times, so a delayed CAN link
+                # (frames leaving delay_s after their sample time) cannot stall the lockstep
+                ack(loop.imu_clock_s)
+            if client.done.is_set():
+                newest = nc.horizon.newest_imu_s
+                final = client.final_time_s
+                reached = newest is not None and final is not None and (
+                    newest - start >= final - half_dt)
+                quiet = time.monotonic() - loop.last_can_wall > 3.0
+                if (reached and loop.q.empty()) or quiet:
+                    break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        loop.stop_event.set()
+        nc.finish()
+        newest = nc.horizon.newest_imu_s
+        if newest is not None:
+            ack(newest - start, force=True)
+        rep = nc.report()
+        rep["queue_dropped"] = dict(loop.dropped)
+        rep["partition_dropped"] = {"gate": loop.partition.dropped, **nc.partition_dropped}
+        rep["node_faults"] = board.report()
+        ctx.write_report(rep)
+        nc.close()
+        board.close()
+        for sub in subs:
+            sub.undeclare()
+        client.close()
+        loop.stop()
+        bus.shutdown()
+        session.close()
+    late = sum(rep["horizon"]["late"].values())
+    print(f"{NODE}: done; {rep['nav_rows']} nav rows, late {late}, "
+          f"rtf {rep['real_time_factor']}", flush=True)
+    return 0
