@@ -52,7 +52,7 @@ from nav_computer.drivers.rtcm import RtcmDriver
 from nav_computer.drivers.ubx import UbxDriver
 from nav_computer.estimators import EstimatorConfig, HatchBank, make_estimator
 from nav_computer.estimators.checks import StuckDetector, chi2_threshold
-from nav_computer.estimators.imu_checks import ImuChecks
+from nav_computer.estimators.checks.imu import ImuChecks
 from nav_computer.horizon import FusionHorizon, OutputPredictor
 from nav_computer.integrity import (
     IntegrityAlarm,
@@ -149,7 +149,7 @@ class NavComputer:
         self.pl_rows: Counter[str] = Counter()  # output rows judged: rows, h_available, v_available
         # fusion state (owned by the one processing thread)
         self.fusion: Counter[str] = Counter()
-        # IMU plausibility checks (estimators/imu_checks.py): judged on the newest sample,
+        # IMU plausibility checks (estimators/checks/imu.py): judged on the newest sample,
         # applied at the fusion horizon (held values, spikes replaced, gaps spanned)
         self.imu_checks = ImuChecks(scenario.imu.rate_hz,
                                     imu_check_config(scenario.imu.grade, scenario.imu.rate_hz))

@@ -176,7 +176,7 @@ class NavStatus:
     gnss_lost: bool = False  # no rover epoch for > 1.5 epoch intervals
     dgps_stale: bool = False  # corrections older than dgps_max_age_s (after some were received)
     mag_healthy: bool | None = None  # heading reference (MAV_SYS_STATUS_SENSOR_3D_MAG)
-    # vibration metrics (nav_computer.estimators.imu_checks: high-passed per-axis sigma)
+    # vibration metrics (nav_computer.estimators.checks.imu: high-passed per-axis sigma)
     vibration_accel_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     vibration_gyro_radps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     vibration_high: bool = False

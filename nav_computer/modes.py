@@ -26,7 +26,7 @@ INTEGRITY_TEXTS = {
                           SEVERITY_WARNING),
     "gnss_reset": ("GNSS/INS disagree: position reset to GNSS", "", SEVERITY_WARNING),
     # the mean NIS over the consistency window above its chi-square bound: the reported
-    # covariance is scaled by it (estimators/ekf.py), so this is a tuning NOTICE, not an alarm
+    # covariance is scaled by it (estimators/ekf/estimator.py): a tuning NOTICE, not an alarm
     # (with Doppler fusion the pseudorange NIS of DGPS residuals runs ~1.3 at times)
     "inconsistent": ("navigation NIS high: covariance scaled", "navigation NIS nominal",
                      SEVERITY_NOTICE),

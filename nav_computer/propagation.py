@@ -20,7 +20,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import replace
 
-from nav_computer.estimators.imu_checks import ImuChecks
+from nav_computer.estimators.checks.imu import ImuChecks
 from nav_computer.horizon import time_key_us
 from nav_computer.types import Estimator, ImuSample
 

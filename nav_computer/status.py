@@ -15,7 +15,7 @@ from nav_computer.dgps import dops
 from nav_computer.drivers.can_imu import CanImuDriver
 from nav_computer.drivers.rtcm import RtcmDriver
 from nav_computer.drivers.ubx import UbxDriver
-from nav_computer.estimators.imu_checks import ImuChecks
+from nav_computer.estimators.checks.imu import ImuChecks
 from nav_computer.integrity import IntegrityAlarm, ProtectionLevels
 from nav_computer.mavlink_out import GpsRaw, NavStatus
 from nav_computer.output import TangentPlane

@@ -11,7 +11,7 @@ from dataclasses import replace
 from archytas.contracts.imu_datasheet import G0, datasheet
 from archytas.scenario import Scenario
 from nav_computer.estimators import EstimatorConfig
-from nav_computer.estimators.imu_checks import ImuCheckConfig
+from nav_computer.estimators.checks.imu import ImuCheckConfig
 from nav_computer.params import NavParams
 
 # standalone pseudorange 1-sigma beyond receiver noise, by era (SA on in 1994: 5 m Gauss-Markov

@@ -3,7 +3,7 @@
 import numpy as np
 
 from nav_computer.estimators import SEED_RV_DIAG, SEED_RW_DIAG
-from nav_computer.estimators import complementary_design as cd
+from nav_computer.estimators.complementary import design as cd
 
 
 def test_riccati_solution_satisfies_seed_eq_4_5_in_seed_units():

@@ -1,5 +1,5 @@
 """The EKF covariance prediction (precomputed F and Qd polynomial) against a direct evaluation of
-the formulas of nav_computer/estimators/ekf_predict.py's docstring (an independent transcription:
+the formulas of nav_computer/estimators/ekf/predict.py's docstring (an independent transcription:
 F built entry by entry, Phi = I + FT + (FT)^2/2, Qd of the integrated white noises)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import pytest
 
 from archytas.frames import C_MPS
 from nav_computer.estimators import EstimatorConfig
-from nav_computer.estimators.ekf_predict import (
+from nav_computer.estimators.ekf.predict import (
     BA,
     BG,
     CLK,

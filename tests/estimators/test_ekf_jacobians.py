@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from nav_computer.estimators.ekf_fuse import pseudorange_h, pseudorange_jacobian, scalar_update
+from nav_computer.estimators.ekf.fuse import pseudorange_h, pseudorange_jacobian, scalar_update
 from nav_computer.ins.quaternion import quat_from_euler_ned, quat_from_rotvec, quat_mul, quat_to_dcm
 
 

@@ -1,4 +1,4 @@
-"""Unit tests of the IMU plausibility checks (nav_computer/estimators/imu_checks.py) and of the
+"""Unit tests of the IMU plausibility checks (nav_computer/estimators/checks/imu.py) and of the
 unmeasured-input covariance growth across an IMU gap (ekf_predict.CovariancePredictor).
 
 Reference values: the white-noise statistics of a seeded numpy Generator (independent of the
@@ -11,14 +11,14 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from nav_computer.estimators.checks.imu import ImuCheckConfig, ImuChecks
 from nav_computer.estimators.config import EstimatorConfig
-from nav_computer.estimators.ekf_predict import (
+from nav_computer.estimators.ekf.predict import (
     UNMEASURED_ACCEL_SIGMA_MPS2,
     UNMEASURED_GYRO_SIGMA_RADPS,
     CovariancePredictor,
     N,
 )
-from nav_computer.estimators.imu_checks import ImuCheckConfig, ImuChecks
 from nav_computer.types import ImuSample
 
 RATE = 200.0

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from nav_computer.estimators import complementary_design as cd
+from nav_computer.estimators.complementary import design as cd
 from nav_computer.estimators.complementary import open_loop_phi_qd
 
 

@@ -1,6 +1,6 @@
 """PARAM_SET of an estimator parameter reaches the estimator: GATE_SIGMA set over MAVLink
 changes the gate of the following fusions.  Reference: the innovation test ratio's definition
-(nu^2 / (gate^2 S), nav_computer/estimators/checks.py), read back from the innovation records."""
+(nu^2 / (gate^2 S), estimators/checks/raim.py), read back from the innovation records."""
 
 from __future__ import annotations
 

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from nav_computer.estimators.checks import test_ratio
-from nav_computer.estimators.ekf_predict import CLK, P_, TH, V_, N
+from nav_computer.estimators.ekf.predict import CLK, P_, TH, V_, N
 
 
 def pseudorange_h(p_enu: np.ndarray, c_body_to_enu: np.ndarray, lever_body: np.ndarray,

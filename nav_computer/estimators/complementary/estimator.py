@@ -43,8 +43,8 @@ from functools import lru_cache
 import numpy as np
 
 from archytas.frames import C_MPS
-from nav_computer.estimators import complementary_design as cd
 from nav_computer.estimators.checks import test_ratio
+from nav_computer.estimators.complementary import design as cd
 from nav_computer.estimators.config import SEED_RW_DIAG, EstimatorConfig
 from nav_computer.estimators.geometry import (
     EpochSats,

@@ -18,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 from nav_computer.estimators.config import EstimatorConfig
-from nav_computer.estimators.ekf_fuse import pseudorange_jacobian, scalar_update, velocity_update
-from nav_computer.estimators.ekf_predict import BA, BG, CLK, DRF, P_, TH, V_, CovariancePredictor, N
+from nav_computer.estimators.ekf.fuse import pseudorange_jacobian, scalar_update, velocity_update
+from nav_computer.estimators.ekf.predict import BA, BG, CLK, DRF, P_, TH, V_, CovariancePredictor, N
 from nav_computer.estimators.geometry import (
     Tangent,
     consider_position_cov,
