@@ -40,19 +40,35 @@ def _innovation_summary(path: Path) -> dict | None:
     fused = c.get("fused", np.zeros(n)) > 0.5
     rejected = c.get("rejected", np.zeros(n)) > 0.5
     tr = c.get("test_ratio", np.full(n, np.nan)).astype(float)
-    out = {
-        "records": int(n),
-        "fused": int(fused.sum()),
-        "rejected": int(rejected.sum()),
-        "mean_test_ratio": float(np.nanmean(tr)) if np.isfinite(tr).any() else None,
-        "max_test_ratio": float(np.nanmax(tr)) if np.isfinite(tr).any() else None,
-    }
-    # the seed's Table 3.1 layout, per satellite: mean and sigma of the pseudorange innovations
     src = c.get("source")
+    # pseudorange records ("pr:Gnn") apart from the Doppler velocity's ("dop:vE" ...)
+    dop = (np.array([str(x).startswith("dop:") for x in src.tolist()]) if src is not None
+           else np.zeros(n, bool))
+    pr = ~dop
+
+    def ratios(m: np.ndarray) -> tuple[float | None, float | None]:
+        x = tr[m]
+        ok = np.isfinite(x)
+        return (float(x[ok].mean()), float(x[ok].max())) if ok.any() else (None, None)
+
+    mean_tr, max_tr = ratios(pr)
+    out = {
+        "records": int(pr.sum()),
+        "fused": int((fused & pr).sum()),
+        "rejected": int((rejected & pr).sum()),
+        "mean_test_ratio": mean_tr,
+        "max_test_ratio": max_tr,
+    }
+    if dop.any():
+        d_mean, d_max = ratios(dop)
+        out["doppler"] = {"records": int(dop.sum()), "fused": int((fused & dop).sum()),
+                          "rejected": int((rejected & dop).sum()), "mean_test_ratio": d_mean,
+                          "max_test_ratio": d_max}
+    # the seed's Table 3.1 layout, per satellite: mean and sigma of the pseudorange innovations
     inn = c.get("innovation")
     if src is not None and inn is not None:
         per: dict[str, dict] = {}
-        for s in sorted(set(src.tolist())):
+        for s in sorted({str(x) for x, d in zip(src.tolist(), dop, strict=True) if not d}):
             m = (src == s) & fused
             if m.sum() >= 2:
                 x = inn[m].astype(float)

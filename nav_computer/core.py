@@ -376,11 +376,15 @@ class NavComputer:
             epoch = self.hatch.smooth(epoch)
             self.fusion["epochs_carrier_smoothed"] += 1
         records: list[InnovationRecord] = self.estimator.fuse_gnss(epoch)
+        # the pseudorange records judge the epoch (bias watch, the test ratio on MAVLink); the
+        # Doppler records ("dop:") go to the csv with them
+        prs = [r for r in records if r.source.startswith("pr:")]
         self.fusion["gnss_epochs_fused"] += 1
         self.fusion["pseudoranges_offered"] += len(epoch.sats)
-        self.fusion["innovations_fused"] += sum(1 for r in records if r.fused)
-        self.fusion["innovations_rejected"] += sum(1 for r in records if r.rejected)
-        self._last_test_ratio = max((r.test_ratio for r in records), default=0.0)
+        self.fusion["innovations_fused"] += sum(1 for r in prs if r.fused)
+        self.fusion["innovations_rejected"] += sum(1 for r in prs if r.rejected)
+        self.fusion["doppler_records"] += len(records) - len(prs)
+        self._last_test_ratio = max((r.test_ratio for r in prs), default=0.0)
         self.files.write_innovations(records)
         sol = self.estimator.solution()
         self._last_sol = sol

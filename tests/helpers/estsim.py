@@ -19,6 +19,7 @@ import numpy as np
 
 from archytas.frames import C_MPS
 from nav_computer.estimators.geometry import Tangent
+from nav_computer.estimators.hatch import L1_WAVELENGTH_M
 from nav_computer.ins.earth import LocalLevelEarth
 from nav_computer.ins.seed_ins import dcm_body_to_enu
 from nav_computer.types import GnssEpoch, ImuSample, SatObservation
@@ -50,6 +51,9 @@ class SimConfig:
     outage: tuple[float, float] | None = None  # (start, end) since start: no epochs
     turn_amp_rad: float = 0.3
     climb_amp_mps: float = 3.0
+    # range-rate noise 1-sigma of a Doppler on every satellite (None: no Doppler); the antenna
+    # velocity is the CG's (exact with a zero lever arm)
+    doppler_sigma_mps: float | None = None
 
 
 @dataclass
@@ -162,6 +166,11 @@ def simulate(cfg: SimConfig) -> SimRun:
             pr = float(np.linalg.norm(s_enu - ant[k]) + clk + noise[i])
             if cfg.step_prn == prns[i] and tk >= cfg.step_t_s:
                 pr += cfg.step_m
+            dop_hz = None
+            if cfg.doppler_sigma_mps is not None:
+                e = (s_enu - ant[k]) / np.linalg.norm(s_enu - ant[k])
+                rr = float(e @ (sat_v[i] - vel[k])) + drift + rng.normal(0.0, cfg.doppler_sigma_mps)
+                dop_hz = -rr / L1_WAVELENGTH_M
             obs.append(
                 SatObservation(
                     prns[i],
@@ -170,6 +179,7 @@ def simulate(cfg: SimConfig) -> SimRun:
                     pr,
                     cfg.pr_sigma_m,
                     float(el[i]),
+                    doppler_hz=dop_hz,
                 )
             )
         gnss[k] = GnssEpoch(T0_GPS_S + tk, tuple(obs), True, 2.0)

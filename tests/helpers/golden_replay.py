@@ -2,9 +2,9 @@
 computer's structure leaves its output byte for byte unchanged.
 
 The run folder is regenerated from fixed inputs (``tests.helpers.nav_wiresim.WireSim``: seeded
-code noise, a carrier with a slip, an IMU gap of 0.3 s, a DGPS link that stops at 30 s), so
-nothing binary is committed; ``tests/data/golden_replay.json`` holds the SHA-256 of every CSV
-the replay writes for each estimator (and with carrier smoothing).
+code noise, a Doppler, a carrier with a slip, an IMU gap of 0.3 s, a DGPS link that stops at
+30 s), so nothing binary is committed; ``tests/data/golden_replay.json`` holds the SHA-256 of
+every CSV the replay writes for each estimator (and with carrier smoothing).
 
     python -m tests.helpers.golden_replay            # print the digests of today's code
     python -m tests.helpers.golden_replay --update   # write them (a deliberate output change)
@@ -38,7 +38,7 @@ VARIANTS: dict[str, tuple[str, dict[str, object] | None]] = {
 def make_run(run: Path) -> Path:
     sc = scenario()
     t0 = sc.time.start_gps.seconds
-    sim = WireSim(sc, carrier=True, code_noise_m=0.8, noise_seed=11,
+    sim = WireSim(sc, carrier=True, doppler=True, code_noise_m=0.8, noise_seed=11,
                   slips=[(7, t0 + 20.0, 3.0)])
     ev = sim.wires(DURATION_S, base_until_s=BASE_UNTIL_S)
     ev = [e for e in ev if not (e[1] == "can" and GAP_S[0] < e[0] - t0 <= GAP_S[1])]

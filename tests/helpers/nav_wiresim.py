@@ -62,6 +62,7 @@ class WireSim:
     counter: int = 0
     carrier: bool = False  # RXM-RAWX carries a (noiseless) carrier phase
     code_noise_m: float = 0.0  # rover code noise 1-sigma (seeded normal per PRN and time)
+    doppler: bool = False  # RXM-RAWX carries the Doppler of the pseudorange rate (else 0 Hz)
     noise_seed: int = 0
     slips: list = field(default_factory=list)
     # the IMU_STATUS rate field (wires() sets it)  # (prn, t_s, cycles): carrier slip from t_s on
@@ -141,8 +142,16 @@ class WireSim:
             if self.code_noise_m > 0.0:  # seeded per (PRN, time): identical on every call
                 noise = float(np.random.default_rng((self.noise_seed, p, round(t_s * 1e3)))
                               .normal(0.0, self.code_noise_m))
+            do_hz = 0.0
+            if self.doppler:  # -rate / lambda, the rate by a central difference of the model
+                h = 0.05
+                up = self.pseudoranges(t_s + h, self.pos_ecef(t_s + h),
+                                       self.rover_clock(t_s + h), [e for e in ephs if e.prn == p])
+                dn = self.pseudoranges(t_s - h, self.pos_ecef(t_s - h),
+                                       self.rover_clock(t_s - h), [e for e in ephs if e.prn == p])
+                do_hz = -(up[p] - dn[p]) / (2.0 * h) / L1_WAVELENGTH_M
             meas.append(ubx.RawxMeasurement(
-                gnss_id=0, sv_id=p, pr_m=pr + noise, cp_cycles=cp, do_hz=0.0, cno_dbhz=45,
+                gnss_id=0, sv_id=p, pr_m=pr + noise, cp_cycles=cp, do_hz=do_hz, cno_dbhz=45,
                 locktime_ms=min(lock, 64500), pr_valid=True, cp_valid=cp_ok, half_cyc=cp_ok,
                 pr_std_idx=4))
         return ubx.encode_rawx(ubx.RawxEpoch(rcv_tow_s=t_s - week * 604800, week=week, leap_s=18,

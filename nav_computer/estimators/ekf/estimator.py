@@ -18,7 +18,13 @@ from __future__ import annotations
 import numpy as np
 
 from nav_computer.estimators.config import EstimatorConfig
-from nav_computer.estimators.ekf.fuse import pseudorange_jacobian, scalar_update, velocity_update
+from nav_computer.estimators.ekf.fuse import (
+    doppler_records,
+    pseudorange_jacobian,
+    scalar_update,
+    velocity_innovation,
+    velocity_update,
+)
 from nav_computer.estimators.ekf.predict import BA, BG, CLK, DRF, P_, TH, V_, CovariancePredictor, N
 from nav_computer.estimators.geometry import (
     Tangent,
@@ -157,13 +163,15 @@ class EkfEstimator:
             d = ctl.pos_inflate_m
             self.p[P_, P_] += np.eye(3) * float(d @ d)
         if not fuse and pc is not None and ctl.reset_due(t):
+            dop_rec = self._doppler_unfused(t, dop, v_ant, rejected=False)
             self._reset_to_gnss(pc, doppler_velocity(sats, ant))
             ctl.note_gnss_reset(t)
             ctl.coast.fused(t)
             self._sats_used = tuple(sats.prns)
-            return [InnovationRecord(t, f"pr:G{prn:02d}", float(sats.pr_m[i]),
-                                     float(sats.sigma_m[i] ** 2), float(residual[i]), 0.0, 0.0,
-                                     False, False) for i, prn in enumerate(sats.prns)]
+            return dop_rec + [InnovationRecord(t, f"pr:G{prn:02d}", float(sats.pr_m[i]),
+                                               float(sats.sigma_m[i] ** 2), float(residual[i]),
+                                               0.0, 0.0, False, False)
+                              for i, prn in enumerate(sats.prns)]
         # RAIM detected but could not isolate (noise on many satellites): de-weight the epoch by
         # its a-posteriori variance factor (the ranges are that much noisier than modelled)
         raim = ctl.last_raim
@@ -176,8 +184,12 @@ class EkfEstimator:
         rejected: list[int] = []
         nis_sum = 0.0
         if fuse and dv is not None and dop is not None:  # dv implies dop
-            p, dx, _, _ = velocity_update(p, dx, dv, dop.cov)
+            p, dx, nu3, s3 = velocity_update(p, dx, dv, dop.cov)
             ctl.doppler_fused += 1
+            records += doppler_records(t, dop.vel_enu_mps, dop.cov, nu3, s3,
+                                       self.cfg.gate_sigma, True, False)
+        else:  # not consistent with the prior (dv None), or the epoch is not fused
+            records += self._doppler_unfused(t, dop, v_ant, rejected=True)
         for i, prn in enumerate(sats.prns):
             h = pseudorange_jacobian(pos, c, self.lever_body_m, sats.pos_enu_m[i])
             r = float(sats.sigma_m[i] ** 2) * r_scale
@@ -206,6 +218,15 @@ class EkfEstimator:
             sc = None if sats.sigma_corr_m is None else sats.sigma_corr_m[k]
             self._consider = consider_position_cov(los, sats.sigma_m[k], sc)
         return records
+
+    def _doppler_unfused(self, t: float, dop, v_ant: np.ndarray,
+                         rejected: bool) -> list[InnovationRecord]:
+        """The records of a Doppler fix that is not fused (none without a fix)."""
+        if dop is None:
+            return []
+        nu3, s3 = velocity_innovation(self.p, np.zeros(N), dop.vel_enu_mps - v_ant, dop.cov)
+        return doppler_records(t, dop.vel_enu_mps, dop.cov, nu3, s3, self.cfg.gate_sigma,
+                               False, rejected)
 
     def _prefit(self, ant: np.ndarray, sats) -> np.ndarray:
         """z - h(x_nominal) of every satellite (pseudorange minus range minus clock)."""

@@ -1,5 +1,7 @@
 """EKF fusion of pseudoranges (seed V.B-V.C): tightly coupled, every satellite in view, moving
-satellites, GNSS antenna lever arm, one scalar update per satellite (sequential), Joseph form.
+satellites, GNSS antenna lever arm, one scalar update per satellite (sequential), Joseph form;
+and of the Doppler velocity fix (one 3-vector update).  Every measurement offered fills
+``InnovationRecord``s, fused or not (``pr:Gnn`` per satellite, ``dop:vE|vN|vU`` per axis).
 
 Measurement model (ENU, at the epoch):
     rho_i = | s_i - (p + C l) | + clk + v_i,         l = lever arm (body FRD)
@@ -15,6 +17,9 @@ import numpy as np
 
 from nav_computer.estimators.checks import test_ratio
 from nav_computer.estimators.ekf.predict import CLK, P_, TH, V_, N
+from nav_computer.types import InnovationRecord
+
+DOPPLER_AXES = ("vE", "vN", "vU")
 
 
 def pseudorange_h(p_enu: np.ndarray, c_body_to_enu: np.ndarray, lever_body: np.ndarray,
@@ -68,3 +73,20 @@ def velocity_update(p: np.ndarray, dx: np.ndarray, residual3: np.ndarray, r3: np
     ikh[:, V_] -= k
     p = ikh @ p @ ikh.T + k @ r3 @ k.T
     return 0.5 * (p + p.T), dx, nu, s
+
+
+def velocity_innovation(p: np.ndarray, dx: np.ndarray, residual3: np.ndarray,
+                        r3: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The Doppler velocity's innovation and its covariance without an update (not fused)."""
+    return residual3 - dx[V_], p[V_, V_] + r3
+
+
+def doppler_records(t_s: float, vel_enu_mps: np.ndarray, r3: np.ndarray, nu3: np.ndarray,
+                    s3: np.ndarray, gate_sigma: float, fused: bool,
+                    rejected: bool) -> list[InnovationRecord]:
+    """One record per ENU axis of the Doppler velocity fix (observation = the fix's antenna
+    velocity; test ratio per axis on the diagonal of the innovation covariance)."""
+    return [InnovationRecord(t_s, f"dop:{DOPPLER_AXES[k]}", float(vel_enu_mps[k]),
+                             float(r3[k, k]), float(nu3[k]), float(s3[k, k]),
+                             test_ratio(float(nu3[k]), float(s3[k, k]), gate_sigma), fused,
+                             rejected) for k in range(3)]
