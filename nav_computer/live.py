@@ -14,6 +14,7 @@ import gc
 import os
 import queue
 import select
+import signal
 import sys
 import threading
 import time
@@ -140,102 +141,104 @@ class LiveLoop:
         self._reader.join(timeout=1.0)
 
 
-def main(ctx, args=None) -> int:
-    """Live node: ``python -m nav_computer`` (see ``__main__``)."""
-    from archytas.bus.can_bus import open_can_bus
-    from archytas.bus.zenoh_bus import open_client, reliable_publisher
-    from archytas.clock import LockstepClient
-    from archytas.contracts import keys
-    from nav_computer.mavlink_out import default_endpoints
+class LiveNode:
+    """The process around one ``NavComputer``: its bus connections (CAN, Zenoh), the lockstep
+    client, the processing loop and an orderly shutdown that always writes the report."""
 
-    sc = ctx.scenario
-    estimator = getattr(args, "estimator", None) or sc.nav.estimator
-    endpoints = list(getattr(args, "mavlink", None) or [])
-    if not endpoints:
-        endpoints = default_endpoints(dict(os.environ))
-    session = open_client(ctx.zenoh_endpoint)
-    log_pub = reliable_publisher(session, f"{keys.LOG}/{NODE}")
+    def __init__(self, ctx, args=None) -> None:
+        from archytas.bus.can_bus import open_can_bus
+        from archytas.bus.zenoh_bus import open_client, reliable_publisher
+        from archytas.clock import LockstepClient
+        from archytas.contracts import keys
+        from archytas.faults import FaultBoard
+        from archytas.faults.zenoh_link import PartitionGate
+        from archytas.mavlink_security import key_from_env
+        from nav_computer.mavlink_out import default_endpoints
 
-    def sink(ev: dict) -> None:
+        self.ctx = ctx
+        sc = ctx.scenario
+        self.estimator = getattr(args, "estimator", None) or sc.nav.estimator
+        self.endpoints = list(getattr(args, "mavlink", None) or []) or default_endpoints(
+            dict(os.environ))
+        self.restart = int(os.environ.get("ARCHYTAS_RESTART", "0") or 0)
+        self.session = open_client(ctx.zenoh_endpoint)
+        self._log_pub = reliable_publisher(self.session, f"{keys.LOG}/{NODE}")
+        self._fault_pub = reliable_publisher(self.session, keys.FAULT_CMD)
+        self.nc = NavComputer(sc, self.estimator, ctx.run_dir, mavlink_endpoints=self.endpoints,
+                              event_sink=self._log_event, signing_key=key_from_env(),
+                              fault_sink=self._fault_pub.put, restart=self.restart)
+        self.bus = open_can_bus()
+        gnss_sources = ("gps_receiver", "reference_station") if ctx.lockstep else ()
+        self.board = FaultBoard(NODE, sc, self.session)  # this node's faults: zenoh partition
+        self.loop = LiveLoop(self.nc, self.bus, gnss_sources=gnss_sources,
+                             partition=PartitionGate(self.board))
+        if gnss_sources:
+            self.nc.horizon.through_s = -1.0  # nothing released before the sources said how far
+        self.subs = self._subscribe(gnss_sources + (("imu_can",) if ctx.lockstep else ()))
+        self.loop.start()
+        # restarted by the launcher (process_kill): the client announces the resume ack it was
+        # given (the killed process's last ack on the bus + the window) instead of READY, so the
+        # bench, stalled on the dead process, goes on; frames sent while it was dead are lost
+        self.client = LockstepClient(self.session, NODE)
+        self._acked = self.client.last_acked_s
+
+    def _log_event(self, ev: dict) -> None:
         import json
 
         try:
-            log_pub.put(json.dumps(ev).encode())
+            self._log_pub.put(json.dumps(ev).encode())
         except Exception:  # noqa: BLE001 -- a log line must never stop navigation
             pass
 
-    from archytas.mavlink_security import key_from_env
+    def _subscribe(self, ack_nodes: tuple[str, ...]) -> list:
+        import zenoh
 
-    restart = int(os.environ.get("ARCHYTAS_RESTART", "0") or 0)
-    fault_pub = reliable_publisher(session, keys.FAULT_CMD)
-
-    def fault_sink(payload: bytes) -> None:
-        fault_pub.put(payload)
-
-    nc = NavComputer(sc, estimator, ctx.run_dir, mavlink_endpoints=endpoints, event_sink=sink,
-                     signing_key=key_from_env(), fault_sink=fault_sink, restart=restart)
-    bus = open_can_bus()
-    gnss_sources = ("gps_receiver", "reference_station") if ctx.lockstep else ()
-    from archytas.faults import FaultBoard
-    from archytas.faults.zenoh_link import PartitionGate
-
-    board = FaultBoard(NODE, sc, session)  # the faults this node applies: zenoh partition
-    loop = LiveLoop(nc, bus, gnss_sources=gnss_sources, partition=PartitionGate(board))
-    if gnss_sources:
-        nc.horizon.through_s = -1.0  # nothing is released before the sources have said how far
-
-    def on_ack(sample) -> None:
+        from archytas.contracts import keys
         from archytas.contracts.clock import Ack
 
-        try:
-            a = Ack.decode(sample.payload.to_bytes())
-        except (ValueError, KeyError, TypeError):
+        loop = self.loop
+
+        def on_ack(sample) -> None:
+            try:
+                a = Ack.decode(sample.payload.to_bytes())
+            except (ValueError, KeyError, TypeError):
+                return
+            loop.enqueue("ack", (a.node, a.sim_time_s))
+
+        def direct(cb):
+            # zenoh-python runs a plain Python callback on a thread of its own per subscriber,
+            # which loses the order *between* subscribers; called directly on the receiving task
+            # instead, a source's ack is enqueued after the frames it published before it
+            # (horizon rule 6).  The callbacks only enqueue.
+            return zenoh.handlers.Callback(cb, indirect=False)
+
+        declare = self.session.declare_subscriber
+        return [
+            declare(keys.ROVER_UBX, direct(lambda s: loop.enqueue("ubx", s.payload.to_bytes()))),
+            declare(keys.BASE_RTCM3, direct(lambda s: loop.enqueue("rtcm", s.payload.to_bytes()))),
+        ] + [declare(keys.ack_key(n), direct(on_ack)) for n in ack_nodes]
+
+    def _ack(self, sim_t: float, force: bool = False) -> None:
+        if sim_t <= self._acked and not force:
             return
-        loop.enqueue("ack", (a.node, a.sim_time_s))
+        self.client.ack(sim_t, force=force)
+        self._acked = max(self._acked, self.client.last_acked_s)
 
-    import zenoh
-
-    def direct(cb):
-        # zenoh-python runs a plain Python callback on a thread of its own per subscriber, which
-        # loses the order *between* subscribers; called directly on the receiving task instead,
-        # a source's ack is enqueued after the frames it published before it (horizon rule 6).
-        # The callbacks only enqueue.
-        return zenoh.handlers.Callback(cb, indirect=False)
-
-    subs = [
-        session.declare_subscriber(keys.ROVER_UBX,
-                                   direct(lambda s: loop.enqueue("ubx", s.payload.to_bytes()))),
-        session.declare_subscriber(keys.BASE_RTCM3,
-                                   direct(lambda s: loop.enqueue("rtcm", s.payload.to_bytes()))),
-    ] + [session.declare_subscriber(keys.ack_key(n), direct(on_ack))
-         for n in gnss_sources + (("imu_can",) if ctx.lockstep else ())]
-    loop.start()
-    # restarted by the launcher (process_kill): the client announces the resume ack it was given
-    # (the killed process's last ack on the bus + the window) instead of READY, so the bench,
-    # stalled on the dead process, goes on; frames sent while it was dead are lost
-    client = LockstepClient(session, NODE)
-    start = nc.start_gps_s
-    half_dt = 0.5 / sc.imu.rate_hz
-    acked = [client.last_acked_s]
-
-    def ack(sim_t: float, force: bool = False) -> None:
-        if sim_t <= acked[0] and not force:
-            return
-        client.ack(sim_t, force=force)
-        acked[0] = max(acked[0], client.last_acked_s)
-
-    print(f"{NODE}: estimator {estimator}, MAVLink -> {', '.join(endpoints)}"
-          f"{f', restart {restart}' if restart else ''}", flush=True)
-    try:
+    def run(self) -> None:
+        """Process until the flight node said Done and the final time has been processed (or
+        the CAN stream has been quiet for 3 s after Done)."""
+        loop, nc, client = self.loop, self.nc, self.client
+        start = nc.start_gps_s
+        half_dt = 0.5 / self.ctx.scenario.imu.rate_hz
         while True:
             s = loop.step()
             if s is not None:
-                ack(s.t_s - start)
-            elif ctx.lockstep and loop.imu_clock_s > acked[0] and not loop.can_pending():
+                self._ack(s.t_s - start)
+            elif self.ctx.lockstep and loop.imu_clock_s > self._acked and not loop.can_pending():
                 # every frame the IMU sent up to its ack has been processed (or was lost on a
                 # silent bus): ack the IMU's clock, not only sample times, so a delayed CAN link
                 # (frames leaving delay_s after their sample time) cannot stall the lockstep
-                ack(loop.imu_clock_s)
+                self._ack(loop.imu_clock_s)
             if client.done.is_set():
                 newest = nc.horizon.newest_imu_s
                 final = client.final_time_s
@@ -243,28 +246,52 @@ def main(ctx, args=None) -> int:
                     newest - start >= final - half_dt)
                 quiet = time.monotonic() - loop.last_can_wall > 3.0
                 if (reached and loop.q.empty()) or quiet:
-                    break
-    except KeyboardInterrupt:
-        pass
-    finally:
+                    return
+
+    def shutdown(self) -> dict:
+        """Drain, ack the final time, write the report, close everything; the report."""
+        loop, nc = self.loop, self.nc
         loop.stop_event.set()
         nc.finish()
         newest = nc.horizon.newest_imu_s
         if newest is not None:
-            ack(newest - start, force=True)
+            self._ack(newest - nc.start_gps_s, force=True)
         rep = nc.report()
         rep["queue_dropped"] = dict(loop.dropped)
         rep["partition_dropped"] = {"gate": loop.partition.dropped, **nc.partition_dropped}
-        rep["node_faults"] = board.report()
-        ctx.write_report(rep)
+        rep["node_faults"] = self.board.report()
+        self.ctx.write_report(rep)
         nc.close()
-        board.close()
-        for sub in subs:
+        self.board.close()
+        for sub in self.subs:
             sub.undeclare()
-        client.close()
+        self.client.close()
         loop.stop()
-        bus.shutdown()
-        session.close()
+        self.bus.shutdown()
+        self.session.close()
+        return rep
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def main(ctx, args=None) -> int:
+    """Live node: ``python -m nav_computer`` (see ``__main__``).  SIGTERM (how the launcher stops
+    a node) ends the run like Ctrl-C: the horizon drained, the CSVs flushed, the report written;
+    a second signal during that shutdown is ignored."""
+    node = LiveNode(ctx, args)
+    print(f"{NODE}: estimator {node.estimator}, MAVLink -> {', '.join(node.endpoints)}"
+          f"{f', restart {node.restart}' if node.restart else ''}", flush=True)
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        node.run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, signal.SIG_IGN)
+        rep = node.shutdown()
     late = sum(rep["horizon"]["late"].values())
     print(f"{NODE}: done; {rep['nav_rows']} nav rows, late {late}, "
           f"rtf {rep['real_time_factor']}", flush=True)

@@ -113,3 +113,55 @@ def test_live_node_runs_in_lockstep_and_matches_replay(router, tmp_path):
             node.wait(5)
         bus.shutdown()
         session.close()
+
+
+def test_sigterm_writes_the_report_and_keeps_the_csv(router, tmp_path):
+    """SIGTERM is how the launcher stops a node: it must end the run like Ctrl-C (report
+    written, CSVs flushed), not kill it mid-write.  Reference: POSIX default action of SIGTERM is
+    termination without cleanup -- what the node did before it handled the signal."""
+    import signal
+
+    sc = scenario()
+    sim = WireSim(sc)
+    ev = sim.wires(3.0)
+    channel = f"239.74.67.1:{free_port(socket.SOCK_DGRAM)}"
+    run = tmp_path / "live"
+    env = dict(os.environ, ARCHYTAS_SCENARIO="half-doublet", ARCHYTAS_RUN_DIR=str(run),
+               ARCHYTAS_ZENOH=router, CAN_CHANNEL=channel, CAN_INTERFACE="archytas_loopback",
+               ARCHYTAS_MAVLINK_PORT=str(free_port(socket.SOCK_DGRAM)), ARCHYTAS_MODE="realtime",
+               PYTHONPATH=REPO)
+    node = subprocess.Popen([sys.executable, "-m", "nav_computer", "--estimator", "ekf"],
+                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    session = open_client(router)
+    bus = open_can_bus(channel=channel)
+    try:
+        gate = LockstepGate(session, ["nav_computer"], window_s=0.1)
+        assert gate.wait_ready(30.0) == []
+        ubx_pub = reliable_publisher(session, keys.ROVER_UBX)
+        rtcm_pub = reliable_publisher(session, keys.BASE_RTCM3)
+        # GIVEN 3 s of wires played (realtime mode: no lockstep)
+        for _, wire, payload in ev:
+            if wire == "can":
+                bus.send(payload)
+                time.sleep(0.0005)
+            elif wire == "ubx":
+                ubx_pub.put(payload)
+            else:
+                rtcm_pub.put(payload)
+        time.sleep(1.0)
+        # WHEN the node gets SIGTERM
+        node.send_signal(signal.SIGTERM)
+        out, _ = node.communicate(timeout=30)
+        # THEN it exits 0 after writing its report, and the CSV holds the rows it reports
+        assert node.returncode == 0, out
+        rep = json.loads((run / "reports" / "nav_computer.json").read_text())
+        assert rep["wires"]["can"]["samples"] > 0
+        rows = (run / "nav_ekf.csv").read_text().count("\n") - 1
+        assert rep["nav_rows"] == rows
+    finally:
+        if node.poll() is None:
+            node.kill()
+            node.wait(5)
+        bus.shutdown()
+        session.close()
