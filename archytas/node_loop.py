@@ -17,8 +17,7 @@ import numpy as np
 
 from archytas.contracts import keys
 from archytas.contracts.truth import TruthDecodeError, TruthState, decode_truth
-
-SECONDS_PER_WEEK = 604_800.0
+from archytas.gpstime import SECONDS_PER_WEEK
 
 
 def truth_gps_s(ts: TruthState) -> float:

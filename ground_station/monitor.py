@@ -208,13 +208,14 @@ def _subscribe_bench(session, state: LiveState, done: threading.Event):
     """Truth (for errors; the ground station may see truth), the clock's Done and node events."""
     from archytas.contracts import keys
     from archytas.contracts.truth import TruthDecodeError, decode_truth
+    from archytas.gpstime import SECONDS_PER_WEEK
 
     def on_truth(sample) -> None:
         try:
             s = decode_truth(sample.payload.to_bytes())
         except TruthDecodeError:
             return
-        state.on_truth(s.gps_week * 604800.0 + s.gps_tow_s, s.pos_ecef_m)
+        state.on_truth(s.gps_week * SECONDS_PER_WEEK + s.gps_tow_s, s.pos_ecef_m)
 
     def on_log(sample) -> None:
         try:

@@ -17,9 +17,8 @@ import numpy as np
 from archytas import frames, wirelog
 from archytas.contracts import nav_csv
 from archytas.contracts.integrity import DEFAULT_OPERATION
+from archytas.gpstime import SECONDS_PER_WEEK
 from archytas.scenario import Runway, Scenario, load_scenario
-
-GPS_WEEK_S = 604800.0
 
 NAV_COLUMNS = list(nav_csv.NAV_COLUMNS)  # the contract (archytas/contracts/nav_csv.py)
 STRING_COLUMNS = {"flags", "source"}
@@ -119,7 +118,7 @@ class TruthTrack:
 
 def load_truth(run_dir: Path, geo: Geometry) -> TruthTrack:
     c = read_csv_columns(Path(run_dir) / "truth.csv")
-    gps_s = c["gps_week"] * GPS_WEEK_S + c["gps_tow_s"]
+    gps_s = c["gps_week"] * SECONDS_PER_WEEK + c["gps_tow_s"]
     if all(f"pos_ecef_m_{a}" in c for a in "xyz"):
         ecef = np.column_stack([c[f"pos_ecef_m_{a}"] for a in "xyz"])
     else:
@@ -155,10 +154,10 @@ def interp_truth(truth: TruthTrack, t_s: np.ndarray) -> tuple[np.ndarray, np.nda
 
 def _tow_to_gps_s(tow_s: float, start_gps_s: float) -> float:
     """Time of week -> GPS seconds, taking the week from the scenario start (rollover safe)."""
-    week0 = math.floor(start_gps_s / GPS_WEEK_S)
-    t = week0 * GPS_WEEK_S + tow_s
-    if t < start_gps_s - GPS_WEEK_S / 2:
-        t += GPS_WEEK_S
+    week0 = math.floor(start_gps_s / SECONDS_PER_WEEK)
+    t = week0 * SECONDS_PER_WEEK + tow_s
+    if t < start_gps_s - SECONDS_PER_WEEK / 2:
+        t += SECONDS_PER_WEEK
     return t
 
 

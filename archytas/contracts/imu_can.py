@@ -100,10 +100,11 @@ import can
 import cantools
 from cantools.database.can import Database
 
+from archytas.gpstime import SECONDS_PER_WEEK
+
 DBC_PATH = Path(__file__).with_name("imu_can.dbc")
 BITRATE_BPS = 1_000_000
-SECONDS_PER_WEEK = 604_800
-US_PER_WEEK = SECONDS_PER_WEEK * 1_000_000
+US_PER_WEEK = int(SECONDS_PER_WEEK) * 1_000_000
 WEEK_MODULUS = 4096  # 12-bit week on the wire (the full week number, valid to 2058)
 
 ID_TIME = 0x170

@@ -91,6 +91,31 @@ def encode_truth(state: TruthState) -> bytes:
     return _STRUCT.pack(MAGIC, TRUTH_SCHEMA_VERSION, *flat)
 
 
+def _flat(state: TruthState) -> list:
+    d = state.__dict__
+    flat: list = []
+    for name, kind in _KINDS:
+        v = d[name]
+        if kind == "Vec3":
+            flat.extend(v)
+        elif kind == "bool":
+            flat.append(1 if v else 0)
+        else:
+            flat.append(v)
+    return flat
+
+
+def encode_truth_fast(state: TruthState) -> bytes:
+    """``encode_truth`` byte for byte, for the producer of states it built itself (no checks,
+    no float conversion: the flight node encodes 100-200 samples per simulated second)."""
+    return _STRUCT.pack(MAGIC, TRUTH_SCHEMA_VERSION, *_flat(state))
+
+
+def csv_line(state: TruthState) -> str:
+    """One truth.csv line, exactly what ``csv.writer().writerow(csv_row(state))`` writes."""
+    return ",".join(map(repr, _flat(state))) + "\r\n"
+
+
 def decode_truth(payload: bytes) -> TruthState:
     if len(payload) != TRUTH_SIZE_BYTES:
         raise TruthDecodeError(f"truth sample must be {TRUTH_SIZE_BYTES} bytes, got {len(payload)}")

@@ -19,8 +19,8 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from archytas.frames import C_MPS, GM_M3PS2, OMEGA_E_DOT_RADPS
+from archytas.gpstime import SECONDS_PER_WEEK
 
-SECONDS_PER_WEEK = 604_800.0
 HALF_WEEK_S = 302_400.0
 F_REL_S_PER_SQRTM = -4.442807633e-10  # IS-GPS-200 20.3.3.3.3.1: F = -2 sqrt(mu) / c^2
 L1_HZ = 1_575.42e6

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import signal
-import struct
 import sys
 import threading
 import time
@@ -29,7 +28,6 @@ from archytas.clock import LockstepGate
 from archytas.contracts import keys
 from archytas.contracts import truth as truth_contract
 from archytas.contracts.clock import Done
-from archytas.contracts.truth import TruthState
 from archytas.node import NodeContext
 from archytas.topology import lockstep_nodes
 
@@ -41,43 +39,6 @@ PROGRESS_EVERY_S = 10.0
 DONE_REPEATS = 5
 DONE_SPACING_S = 0.1
 STALL_LIMIT_S = 30.0
-
-# -- fast codecs: byte-for-byte the contract's encode_truth / csv_row (tests prove it), without
-#    dataclasses.astuple's deep copy on every sample
-_FIELDS = [(f.name, str(f.type)) for f in truth_contract._FIELDS]
-_STRUCT = struct.Struct(truth_contract._FORMAT)
-_MAGIC = truth_contract.MAGIC
-_VERSION = truth_contract.TRUTH_SCHEMA_VERSION
-
-
-def fast_encode(st: TruthState) -> bytes:
-    d = st.__dict__
-    flat: list = []
-    for name, typ in _FIELDS:
-        v = d[name]
-        if typ == "Vec3":
-            flat.extend(v)
-        elif typ == "bool":
-            flat.append(1 if v else 0)
-        else:
-            flat.append(v)
-    return _STRUCT.pack(_MAGIC, _VERSION, *flat)
-
-
-def fast_line(st: TruthState) -> str:
-    """One truth.csv line, exactly what ``csv.writer().writerow(csv_row(st))`` writes."""
-    d = st.__dict__
-    flat: list = []
-    for name, typ in _FIELDS:
-        v = d[name]
-        if typ == "Vec3":
-            flat.extend(v)
-        elif typ == "bool":
-            flat.append(1 if v else 0)
-        else:
-            flat.append(v)
-    return ",".join(map(repr, flat)) + "\r\n"
-
 
 def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
@@ -187,7 +148,7 @@ def run(
                     delay = wall0 + t_s - time.monotonic()
                     if delay > 0 and stop.wait(delay):
                         break
-                payload = fast_encode(st)
+                payload = truth_contract.encode_truth_fast(st)
                 writer.write(payload)
                 pub.put(payload)
                 samples += 1

@@ -10,10 +10,9 @@ timed message (``nav_computer.drivers.stream``).  The first reference is the sce
 from __future__ import annotations
 
 from archytas.contracts.ubx import IonoUtc, NavClock, NavPvt, NavSat, RawxEpoch, UbxDecoder
+from archytas.gpstime import SECONDS_PER_WEEK
 from nav_computer.drivers.framing import ubx_framer
 from nav_computer.drivers.stream import TaggedStreamDriver
-
-SECONDS_PER_WEEK = 604_800.0
 
 
 def resolve_tow(tow_s: float, ref_gps_s: float) -> float:

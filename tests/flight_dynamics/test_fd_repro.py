@@ -5,15 +5,15 @@ from __future__ import annotations
 
 import dataclasses
 
+from archytas.contracts.truth import csv_line
 from archytas.scenario import load_scenario
-from emulators.flight_dynamics.node import fast_line
 from emulators.flight_dynamics.sim import FlightSim
 
 
 def _lines(seed: int, duration_s: float = 20.0) -> list[str]:
     sc = dataclasses.replace(load_scenario("approach"), seed=seed)  # light turbulence + wind
     sim = FlightSim(sc)
-    out = [fast_line(st) for st in sim.run(duration_s)]
+    out = [csv_line(st) for st in sim.run(duration_s)]
     sim.close()
     return out
 

@@ -13,11 +13,12 @@ from archytas.contracts.truth import (
     TRUTH_SIZE_BYTES,
     TruthDecodeError,
     csv_header,
+    csv_line,
     csv_row,
     decode_truth,
     encode_truth,
+    encode_truth_fast,
 )
-from emulators.flight_dynamics.node import fast_encode, fast_line
 
 
 def test_round_trip_of_simulated_truth_is_exact(approach_run):
@@ -29,10 +30,10 @@ def test_round_trip_of_simulated_truth_is_exact(approach_run):
 
 def test_node_codecs_equal_the_contract(approach_run):
     for st in approach_run["some"]:
-        assert fast_encode(st) == encode_truth(st)
+        assert encode_truth_fast(st) == encode_truth(st)
         buf = io.StringIO()
         csv.writer(buf).writerow(csv_row(st))
-        assert fast_line(st) == buf.getvalue()
+        assert csv_line(st) == buf.getvalue()
         assert len(csv_row(st)) == len(csv_header())
 
 
