@@ -20,6 +20,40 @@ from pathlib import Path
 
 from archytas.scenario import ConfigError, available
 
+# subcommands run by another module's own parser: (name, module, entry function, help)
+DELEGATED: tuple[tuple[str, str, str, str], ...] = (
+    ("replay", "nav_computer.replay", "main",
+     "run the nav computer alone on a run folder's wires"),
+    ("campaign", "archytas.app.campaign", "cli", "Monte Carlo campaign over seeds"),
+    ("fault", "emulators.fault_injector", "cli", "inject a fault at run time (Zenoh)"),
+)
+
+EXAMPLES = {
+    "run": "example: archytas run approach --seed 3 --profile modern --out runs/a3",
+    "up": "example: archytas up approach --mavlink-port 14550 --dashboard-port 8765",
+    "report": "example: archytas report runs/a3",
+    "scenarios": "example: archytas scenarios",
+}
+
+
+class StrictParser(argparse.ArgumentParser):
+    """argparse that refuses unknown flags with the valid ones listed (a misspelt flag must never
+    run with the default instead), and no prefix abbreviations: an abbreviation would change its
+    meaning the day a longer flag sharing its prefix is added."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        kwargs.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def valid_flags(self) -> list[str]:
+        return sorted(o for a in self._actions for o in a.option_strings)
+
+    def error(self, message: str):
+        if message.startswith("unrecognized arguments"):
+            message += f"\nvalid options of '{self.prog}': {', '.join(self.valid_flags())}"
+        super().error(message)  # prints the usage and exits 2
+
 
 def _overrides(a: argparse.Namespace) -> dict:
     return {
@@ -112,42 +146,60 @@ def cmd_report(a) -> int:
     return 0
 
 
-def _delegate(module: str, argv: list[str]) -> int:
+def _delegate(module: str, entry: str, argv: list[str]) -> int:
     try:
         mod = importlib.import_module(module)
     except ImportError as exc:
         print(f"error: {module} is not available: {exc}", file=sys.stderr)
         return 2
-    sys.argv = [f"archytas {module}"] + argv
-    return int(mod.cli(argv) or 0)
+    return int(getattr(mod, entry)(argv) or 0)
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    p = argparse.ArgumentParser(prog="archytas", description="DGPS/INS autoland HIL bench")
-    sub = p.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="run a scenario end to end (fast mode) and write a run folder")
+def _parser() -> tuple[StrictParser, dict[str, StrictParser]]:
+    """The top parser and its own subcommands' parsers (for their error messages)."""
+    p = StrictParser(prog="archytas", description="DGPS/INS autoland HIL bench",
+                     epilog="examples:\n  " + "\n  ".join(
+                         [e.removeprefix("example: ") for e in EXAMPLES.values()]
+                         + ["archytas replay runs/a3 --estimator complementary",
+                            "archytas fault inject --target gps_receiver --type off "
+                            "--duration 5"]))
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=StrictParser)
+    r = sub.add_parser("run", help="run a scenario end to end (fast mode) and write a run folder",
+                       epilog=EXAMPLES["run"])
     _add_overrides(r)
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--dashboard-port", type=int, default=0,
                    help="0 = no dashboard (default in run)")
-    u = sub.add_parser("up", help="bring the bench up in realtime mode until Ctrl-C")
+    u = sub.add_parser("up", help="bring the bench up in realtime mode until Ctrl-C",
+                       epilog=EXAMPLES["up"])
     _add_overrides(u)
     u.add_argument("--dashboard-port", type=int, default=8765)
     u.add_argument("--mavlink-port", type=int, default=14550)
     u.add_argument("--zenoh-port", type=int, default=7447)
-    rep = sub.add_parser("report", help="re-evaluate a run folder")
+    rep = sub.add_parser("report", help="re-evaluate a run folder", epilog=EXAMPLES["report"])
     rep.add_argument("run_folder", type=Path)
-    sub.add_parser("scenarios", help="list the scenarios")
-    for name, module, helptext in (
-        ("replay", "nav_computer.replay", "run the nav computer alone on a run folder's wires"),
-        ("campaign", "archytas.app.campaign", "Monte Carlo campaign over seeds"),
-        ("fault", "emulators.fault_injector", "inject a fault at run time (Zenoh)"),
-    ):
-        d = sub.add_parser(name, help=helptext, add_help=False)
-        d.add_argument("rest", nargs=argparse.REMAINDER)
-        d.set_defaults(module=module)
+    sc = sub.add_parser("scenarios", help="list the scenarios", epilog=EXAMPLES["scenarios"])
+    for name, _module, _entry, helptext in DELEGATED:
+        # listed for --help only: main() hands these their argv before this parser runs
+        sub.add_parser(name, help=f"{helptext} (archytas {name} --help)", add_help=False)
+    return p, {"run": r, "up": u, "report": rep, "scenarios": sc}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # a delegated subcommand gets every argument after its name, unparsed here: its own parser
+    # knows its flags and refuses unknown ones
+    if argv and argv[0] in {d[0] for d in DELEGATED}:
+        name, module, entry, _ = next(d for d in DELEGATED if d[0] == argv[0])
+        try:
+            return _delegate(module, entry, argv[1:])
+        except ConfigError as exc:
+            print(f"configuration error: {exc}", file=sys.stderr)
+            return 2
+    p, subs = _parser()
     a, extra = p.parse_known_args(argv)
+    if extra:  # refused by the subcommand's parser, so the message lists its own flags
+        subs.get(a.cmd, p).error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         if a.cmd == "run":
             return cmd_run(a)
@@ -161,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
             for n in available():
                 print(f"{n:<16}{load_scenario(n).description}")
             return 0
-        return _delegate(a.module, a.rest + extra)
+        p.error(f"subcommand {a.cmd!r} has no handler")
     except ConfigError as exc:
         print(f"configuration error: {exc}", file=sys.stderr)
         return 2

@@ -193,6 +193,10 @@ class Bench:
             self.children.append(self._spawn(spec))
             if spec.name == "router":
                 self._wait_router()
+                if self.acl_path is not None:  # tools find this run's logins by the port
+                    from archytas.bus.acl import register_bench
+
+                    register_bench(self.endpoint, self.run_dir)
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> Child:
         """Fault injection: kill one node by its PID (its own process group)."""
@@ -243,6 +247,10 @@ class Bench:
 
     def stop(self, grace_s: float = 3.0) -> None:
         """Terminate every child we started (by PID / its own process group)."""
+        if self.acl_path is not None:
+            from archytas.bus.acl import unregister_bench
+
+            unregister_bench(self.endpoint)
         for c in reversed(self.children):
             if c.proc.poll() is None:
                 try:

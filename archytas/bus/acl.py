@@ -142,3 +142,84 @@ def write_router_acl(folder: str | Path, creds: dict[str, str]) -> Path:
 def node_env(node: str, creds: dict[str, str]) -> dict[str, str]:
     """The environment a node's process needs to log in (zenoh_bus.open_client reads it)."""
     return {"ARCHYTAS_ZENOH_USER": node, "ARCHYTAS_ZENOH_PASSWORD": creds[node]}
+
+
+# ---------------------------------------------------------------- finding a running bench's login
+# A bench registers itself (launcher) under its router's port, so a command-line tool given only
+# the endpoint (``archytas fault inject`` against ``archytas up``) finds the run folder and logs in
+# with its own user from ``RUN/zenoh/users.txt``.  The registry holds paths, never passwords.
+
+ENV_STATE_DIR = "ARCHYTAS_STATE_DIR"
+
+
+def registry_dir() -> Path:
+    """``$ARCHYTAS_STATE_DIR``, else ``$XDG_RUNTIME_DIR/archytas``, else ``~/.cache/archytas``;
+    ``benches/`` inside it."""
+    base = os.environ.get(ENV_STATE_DIR)
+    if not base:
+        xdg = os.environ.get("XDG_RUNTIME_DIR")
+        base = str(Path(xdg) / "archytas") if xdg else str(Path.home() / ".cache" / "archytas")
+    return Path(base) / "benches"
+
+
+def _port(endpoint: str) -> int:
+    tail = endpoint.rsplit(":", 1)[-1]
+    if not tail.isdigit():
+        raise ValueError(f"zenoh endpoint {endpoint!r} has no port")
+    return int(tail)
+
+
+def register_bench(endpoint: str, run_dir: str | Path, pid: int | None = None) -> Path:
+    d = registry_dir()
+    d.mkdir(parents=True, exist_ok=True)
+    os.chmod(d, 0o700)
+    path = d / f"{_port(endpoint)}.json"
+    path.write_text(json.dumps({"endpoint": endpoint, "run_dir": str(Path(run_dir).resolve()),
+                                "pid": os.getpid() if pid is None else pid}))
+    return path
+
+
+def unregister_bench(endpoint: str, pid: int | None = None) -> None:
+    """Remove the entry if it is ours (a newer bench on the same port keeps its own)."""
+    path = registry_dir() / f"{_port(endpoint)}.json"
+    try:
+        if json.loads(path.read_text()).get("pid") == (os.getpid() if pid is None else pid):
+            path.unlink()
+    except (OSError, ValueError):
+        pass
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def registered_run_dir(endpoint: str) -> Path | None:
+    """The run folder of the live bench registered for this endpoint's port, or None (none
+    registered, the entry unreadable, or its launcher no longer running)."""
+    try:
+        entry = json.loads((registry_dir() / f"{_port(endpoint)}.json").read_text())
+        pid, run_dir = int(entry["pid"]), Path(entry["run_dir"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return run_dir if _alive(pid) else None
+
+
+def read_login(run_dir: str | Path, user: str) -> tuple[str, str]:
+    """(user, password) of ``user`` in ``RUN/zenoh/users.txt``; ValueError naming the file when
+    the file or the user is missing."""
+    path = Path(run_dir) / "zenoh" / "users.txt"
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise ValueError(f"no zenoh credentials at {path}: {exc.strerror}") from None
+    for line in lines:
+        u, sep, pw = line.partition(":")
+        if sep and u == user:
+            return u, pw
+    raise ValueError(f"{path} has no login for {user!r}")

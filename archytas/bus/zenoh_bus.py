@@ -48,14 +48,21 @@ def _base_config(mode: str, user: str | None = None, password: str | None = None
 
 
 def client_config(endpoint: str, user: str | None = None,
-                  password: str | None = None) -> zenoh.Config:
+                  password: str | None = None,
+                  connect_timeout_s: float | None = None) -> zenoh.Config:
+    """``connect_timeout_s`` None: retry the router forever (a node: services in compose start
+    in any order); a number: ``zenoh.open`` raises after that long (a command-line tool, which
+    must fail with a message, not hang, when no router answers or it refuses the login)."""
     check_loopback(endpoint)
     cfg = _base_config("client", user, password)
     cfg.insert_json5("connect/endpoints", json.dumps([endpoint]))
     cfg.insert_json5("listen/endpoints", "[]")
-    # a client retries its router forever: services in compose start in any order
-    cfg.insert_json5("connect/timeout_ms", "-1")
-    cfg.insert_json5("connect/exit_on_failure", "false")
+    if connect_timeout_s is None:
+        cfg.insert_json5("connect/timeout_ms", "-1")
+        cfg.insert_json5("connect/exit_on_failure", "false")
+    else:
+        cfg.insert_json5("connect/timeout_ms", str(max(1, int(connect_timeout_s * 1000))))
+        cfg.insert_json5("connect/exit_on_failure", "true")
     # after a router restart (fault router_restart) reconnect within ~0.5 s, not zenoh's
     # default 1 s doubling backoff: the session re-declares its subscribers and publishers itself
     cfg.insert_json5("connect/retry", json.dumps(RECONNECT_RETRY))
@@ -73,15 +80,17 @@ def router_config(endpoint: str, extra: dict | None = None) -> zenoh.Config:
 
 
 def open_client(endpoint: str | None = None, user: str | None = None,
-                password: str | None = None, retries: int = 100) -> zenoh.Session:
-    """Open a client session, retrying while the router is not yet up (compose order)."""
+                password: str | None = None, retries: int = 100,
+                connect_timeout_s: float | None = None) -> zenoh.Session:
+    """Open a client session, retrying while the router is not yet up (compose order).
+    With ``connect_timeout_s`` each attempt gives up after that long (see ``client_config``)."""
     ep = endpoint_from_env(endpoint)
     user = user if user is not None else os.environ.get("ARCHYTAS_ZENOH_USER")
     password = password if password is not None else os.environ.get("ARCHYTAS_ZENOH_PASSWORD")
     last: Exception | None = None
     for _ in range(retries):
         try:
-            return zenoh.open(client_config(ep, user, password))
+            return zenoh.open(client_config(ep, user, password, connect_timeout_s))
         except zenoh.ZError as exc:  # router not listening yet
             last = exc
             time.sleep(0.1)

@@ -9,7 +9,15 @@
                                                      (``--mavlink udpin:127.0.0.1:PORT``) and
                                                      print its COMMAND_ACK; signed (MAVLink 2)
                                                      when $ARCHYTAS_MAVLINK_KEY(_FILE) is set
-    common flags: --zenoh ENDPOINT (default $ARCHYTAS_ZENOH), --dry-run (print, do not publish)
+    common flags: --zenoh ENDPOINT (default $ARCHYTAS_ZENOH), --dry-run (print, do not publish),
+                  --run-dir RUN (default $ARCHYTAS_RUN_DIR), --connect-timeout S (default 5)
+
+Login (the bench's router has access control on): $ARCHYTAS_ZENOH_USER/_PASSWORD if set, else
+the ``fault_injector`` line of ``RUN/zenoh/users.txt`` -- RUN from ``--run-dir``, else the run
+folder of the bench registered (by the launcher) for the endpoint's port, else no login (a
+router without access control).  The router must answer and accept the login within
+``--connect-timeout`` seconds, and some node must be subscribed to fault commands by then;
+otherwise exit 1 with the reason.
 
 Times are simulation seconds since scenario start; no ``--start`` means "now" (when each node
 processes the command).  Exit status: 0 sent, 2 bad input (one message naming the key and the
@@ -57,6 +65,11 @@ def _parser() -> argparse.ArgumentParser:
                         help="router endpoint ($ARCHYTAS_ZENOH, tcp/127.0.0.1:7447)")
         sp.add_argument("--dry-run", action="store_true",
                         help="print the command JSON, do not publish")
+        sp.add_argument("--run-dir", default=None,
+                        help="the bench's run folder, for its login ($ARCHYTAS_RUN_DIR; default: "
+                             "the bench registered for the endpoint)")
+        sp.add_argument("--connect-timeout", type=float, default=5.0,
+                        help="seconds to reach the router and a subscriber (default 5)")
 
     i = sub.add_parser("inject", help="inject a fault")
     i.add_argument("--target", required=True)
@@ -156,12 +169,55 @@ def build_command(a: argparse.Namespace):
     return clear(fault_id=a.id, target=a.target, kind=a.kind, start_s=a.start, source="cli")
 
 
-def publish(payload: bytes, endpoint: str | None) -> None:
-    from archytas.bus.zenoh_bus import open_client, reliable_publisher
+def login_for(endpoint: str, run_dir: str | None) -> tuple[str | None, str | None, str]:
+    """(user, password, where it came from) for the fault injector (module docstring)."""
+    import os
 
-    session = open_client(endpoint, retries=30)
+    from archytas.bus.acl import read_login, registered_run_dir
+
+    if os.environ.get("ARCHYTAS_ZENOH_USER"):
+        return (os.environ["ARCHYTAS_ZENOH_USER"], os.environ.get("ARCHYTAS_ZENOH_PASSWORD", ""),
+                "$ARCHYTAS_ZENOH_USER")
+    folder = run_dir or os.environ.get("ARCHYTAS_RUN_DIR")
+    if folder is None:
+        found = registered_run_dir(endpoint)
+        if found is None or not (found / "zenoh" / "users.txt").exists():
+            return None, None, "no login (no bench registered for this endpoint)"
+        folder = str(found)
+    try:
+        user, password = read_login(folder, "fault_injector")
+    except ValueError as exc:
+        raise FaultError(str(exc)) from None
+    return user, password, f"{folder}/zenoh/users.txt"
+
+
+def publish(payload: bytes, endpoint: str | None, run_dir: str | None = None,
+            timeout_s: float = 5.0) -> None:
+    """Put ``payload`` on the fault command key; ConnectionError (with the reason) if the router
+    does not answer or accept the login within ``timeout_s``, or no subscriber appears by then
+    (a put nobody hears would be lost silently)."""
+    import time
+
+    from archytas.bus.zenoh_bus import endpoint_from_env, open_client, reliable_publisher
+
+    ep = endpoint_from_env(endpoint)
+    user, password, source = login_for(ep, run_dir)
+    try:
+        session = open_client(ep, user=user, password=password, retries=1,
+                              connect_timeout_s=timeout_s)
+    except ConnectionError:
+        raise ConnectionError(
+            f"no zenoh router at {ep} accepted us within {timeout_s:g} s (login: {source}); "
+            "is a bench running (archytas up) on that port, and is --run-dir its run folder?"
+        ) from None
     try:
         pub = reliable_publisher(session, keys.FAULT_CMD)
+        deadline = time.monotonic() + timeout_s
+        while not pub.matching_status.matching:
+            if time.monotonic() > deadline:
+                raise ConnectionError(f"router {ep} reached, but no node subscribed to "
+                                      f"{keys.FAULT_CMD} within {timeout_s:g} s")
+            time.sleep(0.02)
         pub.put(payload)
         pub.undeclare()
     finally:
@@ -227,8 +283,8 @@ def cli(argv: list[str] | None = None) -> int:
     if a.dry_run:
         return EXIT_OK
     try:
-        publish(payload, a.zenoh)
-    except ValueError as exc:  # endpoint not on loopback
+        publish(payload, a.zenoh, a.run_dir, a.connect_timeout)
+    except (ValueError, FaultError) as exc:  # endpoint not on loopback, unreadable login
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except ConnectionError as exc:
