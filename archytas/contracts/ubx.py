@@ -10,13 +10,22 @@ field names are the interface description's and pyubx2's):
 | NAV-SAT | 0x01 0x35 | 8 + 12 n | every epoch |
 | NAV-CLOCK | 0x01 0x22 | 20 | every epoch |
 | AID-HUI | 0x0B 0x02 | 72 | first epoch and every 30 s |
+| NAV-TIMEGPS | 0x01 0x20 | 16 | every epoch |
+| NAV-DOP | 0x01 0x04 | 18 | every epoch |
+
+Answers on the GNSS bridge's ports only (never on Zenoh; ``emulators.gnss_bridge``): ACK-ACK /
+ACK-NAK (0x05 0x01 / 0x00, 2 bytes), MON-VER (0x0A 0x04, 40 + 30 n), and the poll answers
+CFG-MSG (0x06 0x01, 8), CFG-RATE (0x06 0x08, 6), CFG-PRT (0x06 0x00, 20).
 
 - RXM-RAWX: raw pseudorange, carrier phase, Doppler, C/N0, lock time; receiver time of week,
   week, leap seconds, ``clkReset``;
 - NAV-PVT: the receiver's own least-squares fix, velocity, accuracies, pDOP;
 - NAV-SAT: satellites in view: C/N0, elevation, azimuth, residual, used flag;
 - NAV-CLOCK: receiver clock bias (ns) and drift (ns/s);
-- AID-HUI: GPS health, UTC and ionosphere parameters (Klobuchar alpha/beta as float32).
+- AID-HUI: GPS health, UTC and ionosphere parameters (Klobuchar alpha/beta as float32);
+- NAV-TIMEGPS: GPS time of the navigation epoch (iTOW + fTOW, week, leap seconds, accuracy);
+- NAV-DOP: dilutions of precision of the receiver's own fix (0.01 units), which autopilot drivers
+  (ArduPilot's AP_GPS_UBLOX, PX4's gps driver) read for HDOP/VDOP.
 
 The ionosphere coefficients: the seed's model (eq. 2.18-2.24) is Klobuchar's algorithm with the
 amplitude ``A = sum alpha_n phi_m^n`` and period ``P = sum beta_n phi_m^n`` of its eq. 2.19
@@ -34,6 +43,7 @@ frozen dataclasses below.  ``UbxDecoder.feed`` never raises; rejects are counted
 
 from __future__ import annotations
 
+import math
 import struct
 from collections import Counter
 from dataclasses import dataclass
@@ -44,6 +54,16 @@ NAV_PVT = (0x01, 0x07)
 NAV_SAT = (0x01, 0x35)
 NAV_CLOCK = (0x01, 0x22)
 AID_HUI = (0x0B, 0x02)
+NAV_TIMEGPS = (0x01, 0x20)
+NAV_DOP = (0x01, 0x04)
+ACK_ACK = (0x05, 0x01)
+ACK_NAK = (0x05, 0x00)
+MON_VER = (0x0A, 0x04)
+CFG_PRT = (0x06, 0x00)
+CFG_MSG = (0x06, 0x01)
+CFG_RATE = (0x06, 0x08)
+CFG_VALSET = (0x06, 0x8A)
+CLASS_CFG = 0x06
 GNSS_ID_GPS = 0
 
 # ------------------------------------------------------------------ decoded messages
@@ -99,7 +119,7 @@ class NavPvt:
     lon_deg: float
     lat_deg: float
     height_m: float  # above the ellipsoid
-    hmsl_m: float  # above mean sea level (no geoid model here: = height_m)
+    hmsl_m: float  # above mean sea level: height_m - geoid undulation (archytas.geoid)
     h_acc_m: float
     v_acc_m: float
     vel_n_mps: float
@@ -162,7 +182,31 @@ class IonoUtc:
     iono_valid: bool = True
 
 
-UbxMessage = RawxEpoch | NavPvt | NavSat | NavClock | IonoUtc
+@dataclass(frozen=True)
+class NavTimeGps:
+    itow_ms: int
+    ftow_ns: int  # iTOW + fTOW = the epoch's GPS time of week; fTOW in -500000..500000 ns
+    week: int
+    leap_s: int
+    t_acc_ns: int
+    tow_valid: bool = True
+    week_valid: bool = True
+    leap_s_valid: bool = True
+
+
+@dataclass(frozen=True)
+class NavDop:
+    itow_ms: int
+    g_dop: float
+    p_dop: float
+    t_dop: float
+    v_dop: float
+    h_dop: float
+    n_dop: float
+    e_dop: float
+
+
+UbxMessage = RawxEpoch | NavPvt | NavSat | NavClock | IonoUtc | NavTimeGps | NavDop
 
 # ------------------------------------------------------------------ framing
 
@@ -190,6 +234,10 @@ _SAT_HEAD = struct.Struct("<IBB2x")
 _SAT_SV = struct.Struct("<BBBbhhI")
 _CLOCK = struct.Struct("<IiiII")
 _HUI = struct.Struct("<IddihhhhhhffffffffI")
+_TIMEGPS = struct.Struct("<IihbBI")
+_DOP = struct.Struct("<I7H")
+_CFG_RATE = struct.Struct("<HHH")
+_CFG_PRT_UART = struct.Struct("<BBHIIHHHH")
 
 
 def encode_rawx(ep: RawxEpoch) -> bytes:
@@ -247,6 +295,62 @@ def encode_aid_hui(h: IonoUtc) -> bytes:
     return frame(*AID_HUI, payload)
 
 
+def encode_nav_timegps(t: NavTimeGps) -> bytes:
+    valid = (1 if t.tow_valid else 0) | (2 if t.week_valid else 0) | (4 if t.leap_s_valid else 0)
+    return frame(*NAV_TIMEGPS, _TIMEGPS.pack(t.itow_ms, t.ftow_ns, t.week, t.leap_s, valid,
+                                             t.t_acc_ns))
+
+
+def _dop(v: float) -> int:
+    """0.01 units; no geometry (NaN, infinite) is the field's largest value, 655.35."""
+    return max(0, min(_i(v, 0.01), 65535)) if math.isfinite(v) else 65535
+
+
+def encode_nav_dop(d: NavDop) -> bytes:
+    return frame(*NAV_DOP, _DOP.pack(d.itow_ms, *(_dop(x) for x in (
+        d.g_dop, d.p_dop, d.t_dop, d.v_dop, d.h_dop, d.n_dop, d.e_dop))))
+
+
+def encode_ack(cls: int, mid: int, ok: bool) -> bytes:
+    """ACK-ACK (ok) or ACK-NAK for the CFG message (cls, mid) received."""
+    return frame(*(ACK_ACK if ok else ACK_NAK), bytes((cls & 0xFF, mid & 0xFF)))
+
+
+def encode_mon_ver(sw_version: str, hw_version: str, extensions: tuple[str, ...]) -> bytes:
+    """MON-VER: swVersion CH[30], hwVersion CH[10], then one CH[30] per extension (NUL-padded,
+    ASCII; a longer string is refused, not cut)."""
+    def field(text: str, n: int) -> bytes:
+        b = text.encode("ascii")
+        if len(b) > n - 1:
+            raise ValueError(f"MON-VER string {text!r} longer than {n - 1} characters")
+        return b.ljust(n, b"\0")
+    return frame(*MON_VER, field(sw_version, 30) + field(hw_version, 10)
+                 + b"".join(field(e, 30) for e in extensions))
+
+
+def encode_cfg_msg_rates(msg_cls: int, msg_id: int, rates: tuple[int, ...]) -> bytes:
+    """CFG-MSG answer to a poll, as receivers give it: the 8-byte form with the rate of (class,
+    id) on each of the six I/O ports (DDC, UART1, UART2, USB, SPI, reserved)."""
+    if len(rates) != 6:
+        raise ValueError(f"CFG-MSG carries six port rates, got {len(rates)}")
+    return frame(*CFG_MSG, bytes((msg_cls & 0xFF, msg_id & 0xFF))
+                 + bytes(max(0, min(int(r), 255)) for r in rates))
+
+
+def encode_cfg_rate(meas_rate_ms: int, nav_rate: int, time_ref: int) -> bytes:
+    """CFG-RATE (answer to a poll): measurement period (ms), measurements per solution, time
+    reference (0 UTC, 1 GPS)."""
+    return frame(*CFG_RATE, _CFG_RATE.pack(meas_rate_ms, nav_rate, time_ref))
+
+
+def encode_cfg_prt_uart(port_id: int, baud: int, in_proto_mask: int,
+                        out_proto_mask: int) -> bytes:
+    """CFG-PRT for a UART (answer to a poll): 8N1 (mode 0x08C0), the protocol masks (bit 0 UBX,
+    bit 1 NMEA, bit 5 RTCM 3)."""
+    return frame(*CFG_PRT, _CFG_PRT_UART.pack(port_id, 0, 0, 0x08C0, baud, in_proto_mask,
+                                              out_proto_mask, 0, 0))
+
+
 def encode(msg: UbxMessage) -> bytes:
     if isinstance(msg, RawxEpoch):
         return encode_rawx(msg)
@@ -258,13 +362,17 @@ def encode(msg: UbxMessage) -> bytes:
         return encode_nav_clock(msg)
     if isinstance(msg, IonoUtc):
         return encode_aid_hui(msg)
+    if isinstance(msg, NavTimeGps):
+        return encode_nav_timegps(msg)
+    if isinstance(msg, NavDop):
+        return encode_nav_dop(msg)
     raise TypeError(f"cannot encode {type(msg).__name__} as UBX")
 
 
 # ------------------------------------------------------------------ decoder
 
 _KNOWN = {RXM_RAWX: "RXM-RAWX", NAV_PVT: "NAV-PVT", NAV_SAT: "NAV-SAT", NAV_CLOCK: "NAV-CLOCK",
-          AID_HUI: "AID-HUI"}
+          AID_HUI: "AID-HUI", NAV_TIMEGPS: "NAV-TIMEGPS", NAV_DOP: "NAV-DOP"}
 
 
 def _length_ok(key: tuple[int, int], n: int) -> bool:
@@ -272,7 +380,7 @@ def _length_ok(key: tuple[int, int], n: int) -> bool:
         return n >= 16 and (n - 16) % 32 == 0
     if key == NAV_SAT:
         return n >= 8 and (n - 8) % 12 == 0
-    return n == {NAV_PVT: 92, NAV_CLOCK: 20, AID_HUI: 72}[key]
+    return n == {NAV_PVT: 92, NAV_CLOCK: 20, AID_HUI: 72, NAV_TIMEGPS: 16, NAV_DOP: 18}[key]
 
 
 def _count_ok(key: tuple[int, int], payload: bytes) -> bool:
@@ -433,6 +541,13 @@ def _from_pyubx2(key: tuple[int, int], m) -> UbxMessage | None:
     if key == NAV_CLOCK:
         return NavClock(itow_ms=m.iTOW, clk_b_ns=m.clkB, clk_d_nsps=m.clkD, t_acc_ns=m.tAcc,
                         f_acc_psps=m.fAcc)
+    if key == NAV_TIMEGPS:
+        return NavTimeGps(itow_ms=m.iTOW, ftow_ns=m.fTOW, week=m.week, leap_s=m.leapS,
+                          t_acc_ns=m.tAcc, tow_valid=bool(m.towValid),
+                          week_valid=bool(m.weekValid), leap_s_valid=bool(m.leapSValid))
+    if key == NAV_DOP:
+        return NavDop(itow_ms=m.iTOW, g_dop=m.gDOP, p_dop=m.pDOP, t_dop=m.tDOP, v_dop=m.vDOP,
+                      h_dop=m.hDOP, n_dop=m.nDOP, e_dop=m.eDOP)
     flags = int.from_bytes(m.flags, "little") if isinstance(m.flags, bytes) else int(m.flags)
     hm = m.health
     health = int.from_bytes(hm, "little") if isinstance(hm, bytes) else int(hm)
@@ -445,8 +560,13 @@ def _from_pyubx2(key: tuple[int, int], m) -> UbxMessage | None:
         iono_valid=bool(flags & 4))
 
 
+_ANSWERS = {ACK_ACK: "ACK-ACK", ACK_NAK: "ACK-NAK", MON_VER: "MON-VER", CFG_MSG: "CFG-MSG",
+            CFG_RATE: "CFG-RATE", CFG_PRT: "CFG-PRT"}
+
+
 def message_name(frame_bytes: bytes) -> str | None:
-    """'RXM-RAWX', 'NAV-PVT', ... for a frame of ours (no validation), else None."""
+    """'RXM-RAWX', 'NAV-PVT', 'ACK-ACK', ... for a frame of ours (no validation), else None."""
     if len(frame_bytes) < 4 or frame_bytes[:2] != SYNC:
         return None
-    return _KNOWN.get((frame_bytes[2], frame_bytes[3]))
+    key = (frame_bytes[2], frame_bytes[3])
+    return _KNOWN.get(key) or _ANSWERS.get(key)

@@ -3,8 +3,12 @@
 Reads the truth antenna state on ``keys.TRUTH``, runs ``archytas.gnss.receiver.Receiver`` (role
 "rover") at ``scenario.gnss.rate_hz`` exactly on GPS-time epoch boundaries, and publishes each
 UBX frame as one Zenoh sample on ``keys.ROVER_UBX`` (reliable, blocking).  Per epoch, in order:
-[AID-HUI on the first epoch and every 30 s], RXM-RAWX, NAV-CLOCK, NAV-SAT, NAV-PVT (NAV-PVT
-closes the epoch, as u-blox receivers end their epoch output with it by default order).
+[AID-HUI on the first epoch and every 30 s], RXM-RAWX, NAV-CLOCK, NAV-SAT, NAV-TIMEGPS, NAV-DOP,
+NAV-PVT (NAV-PVT closes the epoch, as u-blox receivers end their epoch output with it by default
+order).  NAV-DOP is computed from the same satellites and weights as NAV-PVT's pDOP (every
+tracked satellite, unweighted), with its north and east parts; NAV-PVT's ``hMSL`` is the fix's
+ellipsoid height minus the EGM96 undulation (``archytas.geoid``), or the ellipsoid height with a
+warning when no grid is installed (``report()["geoid"]`` says which).
 RXM-RAWX prStdev / cpStdev are per measurement: the receiver's own sigma estimate from its
 measured C/N0 (``Measurement.pr_sigma_m`` / ``cp_sigma_cycles``), quantized to the message's
 scale.  AID-HUI carries the broadcast ionosphere coefficients, never the truth's.
@@ -20,7 +24,9 @@ the link faults (off, garbage, slow, delayed, intermittent, partition) in the
 from __future__ import annotations
 
 import math
+import sys
 from collections import Counter
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +36,9 @@ from archytas.faults.zenoh_link import FaultyPublisher
 from archytas.frames import C_MPS, ecef_to_enu_matrix
 from archytas.gnss.receiver import Receiver, ReceiverEpoch
 from archytas.gpstime import GPSTime, gps_utc_leap_s
+
+if TYPE_CHECKING:
+    from archytas.geoid import GeoidGrid
 
 AID_HUI_PERIOD_S = 30.0
 
@@ -47,6 +56,38 @@ def pr_std_index(pr_sigma_m: float) -> int:
     return _std_index_pow2(pr_sigma_m, 0.01)
 
 
+def dops_enu(el_rad, az_rad) -> tuple[float, ...]:
+    """(gDOP, pDOP, tDOP, vDOP, hDOP, nDOP, eDOP) of unit lines of sight (e, n, u) =
+    (cos el sin az, cos el cos az, sin el): G rows (-e, -n, -u, 1), Q = (G^T G)^-1, each DOP the
+    root of its diagonal (sums for g, p, h), as ``archytas.gnss.geometry.dop``; NaN below four
+    satellites, infinite on a singular geometry."""
+    el = np.asarray(el_rad, float)
+    az = np.asarray(az_rad, float)
+    if el.size < 4:
+        return (math.nan,) * 7
+    u = np.column_stack([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)])
+    g = np.hstack([-u, np.ones((len(u), 1))])
+    try:
+        q = np.diag(np.linalg.inv(g.T @ g))
+    except np.linalg.LinAlgError:
+        return (math.inf,) * 7
+    qe, qn, qu, qt = (float(x) for x in q)
+    return (math.sqrt(qe + qn + qu + qt), math.sqrt(qe + qn + qu), math.sqrt(qt), math.sqrt(qu),
+            math.sqrt(qe + qn), math.sqrt(qn), math.sqrt(qe))
+
+
+def _load_geoid() -> tuple[GeoidGrid | None, str]:
+    from archytas.geoid import GeoidUnavailable, load_default
+
+    try:
+        g = load_default()
+    except (GeoidUnavailable, ValueError, OSError) as exc:
+        print(f"gps_receiver: WARNING: NAV-PVT hMSL = ellipsoid height: {exc}", file=sys.stderr,
+              flush=True)
+        return None, "unavailable"
+    return g, f"EGM96 15' ({g.source})"
+
+
 def cp_std_index(cp_sigma_cycles: float) -> int:
     """RXM-RAWX cpStdev index of a carrier sigma (cycles): 0.004 cycles * n, the smallest n >= 1
     whose value is not below the estimate, at most 15."""
@@ -56,8 +97,10 @@ def cp_std_index(cp_sigma_cycles: float) -> int:
 class RoverUbxEncoder:
     """ReceiverEpoch -> the UBX frames of that epoch (pure; no bus)."""
 
-    def __init__(self, receiver: Receiver):
+    def __init__(self, receiver: Receiver, geoid: GeoidGrid | None = None):
+        """``geoid`` None: hMSL carries the ellipsoid height (no grid on this machine)."""
         self.rx = receiver
+        self.geoid = geoid
         p = receiver.profile
         self._pr_std = _std_index_pow2(p.code_sigma_m, 0.01)
         self._cp_std = int(min(15, max(1, math.ceil(p.carrier_sigma_m / 0.1903 / 0.004))))
@@ -112,8 +155,30 @@ class RoverUbxEncoder:
                 diff_corr=False)
             for m in ep.meas)
         out.append(ubx.encode_nav_sat(ubx.NavSat(itow, svs)))
+        out.append(ubx.encode_nav_timegps(self._timegps(ep, t, itow, leap)))
+        out.append(ubx.encode_nav_dop(self._dop(ep, itow)))
         out.append(ubx.encode_nav_pvt(self._pvt(ep, itow, utc)))
         return out
+
+    def _timegps(self, ep: ReceiverEpoch, t: float, itow: int, leap: int) -> ubx.NavTimeGps:
+        tow = t % 604_800.0
+        ftow = int(round((tow - itow / 1000.0) * 1e9))
+        valid = ep.fix.valid
+        t_acc = (int(min(ep.dop.tdop * self.uere_m / C_MPS * 1e9, 2**32 - 1))
+                 if valid and math.isfinite(ep.dop.tdop) else 2**32 - 1)
+        return ubx.NavTimeGps(itow_ms=itow, ftow_ns=max(-500_000, min(ftow, 500_000)),
+                              week=int(t // 604_800.0), leap_s=leap, t_acc_ns=t_acc,
+                              tow_valid=valid, week_valid=valid, leap_s_valid=True)
+
+    def _dop(self, ep: ReceiverEpoch, itow: int) -> ubx.NavDop:
+        g, p, t, v, h, n, e = dops_enu([m.elevation_rad for m in ep.meas],
+                                       [m.azimuth_rad for m in ep.meas])
+        return ubx.NavDop(itow, g, p, t, v, h, n, e)
+
+    def hmsl_m(self, alt_m: float, lat_rad: float, lon_rad: float) -> float:
+        if self.geoid is None:
+            return alt_m
+        return self.geoid.msl_height_m(alt_m, math.degrees(lat_rad), math.degrees(lon_rad))
 
     def _pvt(self, ep: ReceiverEpoch, itow: int, utc) -> ubx.NavPvt:
         f = ep.fix
@@ -138,7 +203,7 @@ class RoverUbxEncoder:
             t_acc_ns=int(min(d.tdop * self.uere_m / C_MPS * 1e9, 2**32 - 1)),
             fix_type=3, gnss_fix_ok=True, diff_soln=False, num_sv=f.n_used,
             lon_deg=math.degrees(f.lon_rad), lat_deg=math.degrees(f.lat_rad), height_m=f.alt_m,
-            hmsl_m=f.alt_m, h_acc_m=d.hdop * self.uere_m, v_acc_m=d.vdop * self.uere_m,
+            hmsl_m=self.hmsl_m(f.alt_m, f.lat_rad, f.lon_rad), h_acc_m=d.hdop * self.uere_m, v_acc_m=d.vdop * self.uere_m,
             vel_n_mps=float(v_enu[1]), vel_e_mps=float(v_enu[0]), vel_d_mps=float(-v_enu[2]),
             g_speed_mps=gs, head_mot_deg=head, s_acc_mps=0.1 * d.pdop, head_acc_deg=180.0 if gs < 1 else 5.0,
             p_dop=d.pdop)
@@ -157,7 +222,8 @@ class RoverEmulator:
         self.board = board if board is not None else FaultBoard("gps_receiver", sc, None)
         self.rx = Receiver.from_scenario("rover", sc)
         self.rx.attach_faults(self.board, rng_for(sc, "gps_receiver", "gnss_faults"))
-        self.enc = RoverUbxEncoder(self.rx)
+        self.geoid, self.geoid_model = _load_geoid()
+        self.enc = RoverUbxEncoder(self.rx, self.geoid)
         self.sched = EpochScheduler(sc.gnss.rate_hz)
         self.pub = FaultyPublisher(publisher, self.board, rng_for(sc, "gps_receiver", "ubx_link"),
                                    targets=("gps_receiver",))
@@ -204,6 +270,7 @@ class RoverEmulator:
             "rate_hz": sc.gnss.rate_hz,
             "link": dict(self.pub.stats),
             "fault_stuck_epochs": self.stuck_epochs,
+            "geoid": self.geoid_model,
         }
         out.update(self.rx.faults.report() if self.rx.faults is not None else {})
         out.update(self.board.report())
