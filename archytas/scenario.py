@@ -37,6 +37,8 @@ ENV_KEYS = {
     "gnss.profile": "ARCHYTAS_PROFILE",
     "imu.grade": "ARCHYTAS_IMU_GRADE",
     "nav.estimator": "ARCHYTAS_ESTIMATOR",
+    "gnss_bridge.enabled": "ARCHYTAS_GNSS_BRIDGE",
+    "gnss_bridge.listen_host": "ARCHYTAS_GNSS_LISTEN",
 }
 
 
@@ -147,6 +149,59 @@ class Nav:
 
 
 @dataclass(frozen=True)
+class GnssBridge:
+    """The GNSS wires on standard transports (``emulators.gnss_bridge``): the rover's UBX on TCP
+    and a pty, the reference station's RTCM 3 on TCP and an NTRIP caster.  Ports: 0 = any free
+    port, -1 = that transport off.  ``listen_host`` is loopback unless the user names another
+    address.  ``pty_link``: the symlink to the pty (relative paths in the run folder; "" = no
+    pty)."""
+
+    enabled: bool = False
+    listen_host: str = "127.0.0.1"
+    ubx_tcp_port: int = 5101
+    rtcm_tcp_port: int = 5102
+    ntrip_port: int = 2101
+    mountpoint: str = "ARCHYTAS"
+    ntrip_user: str = ""
+    ntrip_password: str = ""
+    pty_link: str = "ttyGNSS0"
+    baud: int = 115200
+
+
+BRIDGE_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
+_TRUE = ("1", "true", "yes", "on")
+_FALSE = ("0", "false", "no", "off")
+
+
+def _check_bridge(b: GnssBridge) -> GnssBridge:
+    import ipaddress
+
+    if not isinstance(b.enabled, bool):
+        raise ConfigError(f"gnss_bridge.enabled = {b.enabled!r} must be true or false")
+    if b.listen_host != "localhost":
+        try:
+            ipaddress.ip_address(b.listen_host)
+        except ValueError:
+            raise ConfigError(f"gnss_bridge.listen_host = {b.listen_host!r} must be an IP "
+                              "address (127.0.0.1 by default; another one only on purpose)"
+                              ) from None
+    for key in ("ubx_tcp_port", "rtcm_tcp_port", "ntrip_port"):
+        v = getattr(b, key)
+        if isinstance(v, bool) or not isinstance(v, int) or not -1 <= v <= 65535:
+            raise ConfigError(f"gnss_bridge.{key} = {v!r}: a TCP port, 0 = any free port, "
+                              "-1 = off")
+    if not b.mountpoint or not all(c.isalnum() or c in "_-" for c in b.mountpoint):
+        raise ConfigError(f"gnss_bridge.mountpoint = {b.mountpoint!r}: letters, digits, _ and -")
+    if b.baud not in BRIDGE_BAUDS:
+        raise ConfigError(f"gnss_bridge.baud = {b.baud!r} is not allowed; allowed values: "
+                          f"{', '.join(map(str, BRIDGE_BAUDS))}")
+    if bool(b.ntrip_user) != bool(b.ntrip_password) or ":" in b.ntrip_user:
+        raise ConfigError("gnss_bridge.ntrip_user and ntrip_password: both or neither (no ':' in "
+                          "the user)")
+    return b
+
+
+@dataclass(frozen=True)
 class Fault:
     target: str
     type: str
@@ -171,6 +226,7 @@ class Scenario:
     imu: Imu
     nav: Nav
     faults: tuple[Fault, ...] = ()
+    gnss_bridge: GnssBridge = field(default_factory=GnssBridge)
     source_path: str = ""
 
     def to_toml_dict(self) -> dict:
@@ -264,7 +320,8 @@ def parse_scenario(raw: dict, source: str = "<dict>") -> Scenario:
     if not isinstance(raw, dict):
         raise ConfigError(f"{where} must be a table of keys")
     top = {"name", "description", "seed", "duration_s", "mode", "time", "origin",
-           "reference_station", "aircraft", "flight_plan", "gnss", "imu", "nav", "faults"}
+           "reference_station", "aircraft", "flight_plan", "gnss", "imu", "nav", "faults",
+           "gnss_bridge"}
     unknown = sorted(set(raw) - top)
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: "
@@ -340,6 +397,7 @@ def parse_scenario(raw: dict, source: str = "<dict>") -> Scenario:
         imu=imu,
         nav=nav,
         faults=tuple(faults),
+        gnss_bridge=_check_bridge(_build(GnssBridge, raw.get("gnss_bridge", {}), "gnss_bridge")),
         source_path=str(source),
     )
     return sc
@@ -405,6 +463,15 @@ def apply_overrides(sc: Scenario, flags: dict[str, Any] | None = None,
             sc = replace(sc, imu=replace(sc.imu, grade=_choice(v, IMU_GRADES, "imu.grade")))
         elif key == "nav.estimator":
             sc = replace(sc, nav=replace(sc.nav, estimator=_choice(v, ESTIMATORS, "nav.estimator")))
+        elif key == "gnss_bridge.enabled":
+            text = str(v).lower() if not isinstance(v, bool) else ("true" if v else "false")
+            if text not in _TRUE + _FALSE:
+                raise ConfigError(f"gnss_bridge.enabled = {v!r}; allowed values: "
+                                  f"{', '.join(_TRUE + _FALSE)}")
+            sc = replace(sc, gnss_bridge=replace(sc.gnss_bridge, enabled=text in _TRUE))
+        elif key == "gnss_bridge.listen_host":
+            sc = replace(sc, gnss_bridge=_check_bridge(replace(sc.gnss_bridge,
+                                                               listen_host=str(v))))
     return sc
 
 

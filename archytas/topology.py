@@ -52,6 +52,13 @@ NODES: tuple[NodeSpec, ...] = (
 )
 
 
+# started by the launcher only when the scenario asks (``[gnss_bridge] enabled``; ``archytas up``
+# does by default): it listens on fixed TCP ports, which parallel runs would fight over
+GNSS_BRIDGE = NodeSpec("gnss_bridge", "emulators.gnss_bridge",
+                       "UBX and RTCM 3 on TCP, a pty and NTRIP", False)
+OPTIONAL_NODES: tuple[NodeSpec, ...] = (GNSS_BRIDGE,)
+
+
 def lockstep_nodes(names: list[str] | None = None) -> list[str]:
     return [n.name for n in NODES if n.lockstep and (names is None or n.name in names)]
 

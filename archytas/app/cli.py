@@ -123,7 +123,10 @@ def cmd_run(a) -> int:
 def cmd_up(a) -> int:
     from archytas.app.launcher import up
 
-    return up(a.scenario, a.out, _overrides(a), dashboard_port=a.dashboard_port,
+    ov = _overrides(a)
+    ov["gnss_bridge.enabled"] = False if a.no_gnss_bridge else None  # None: up's default (on)
+    ov["gnss_bridge.listen_host"] = a.gnss_listen
+    return up(a.scenario, a.out, ov, dashboard_port=a.dashboard_port,
               mavlink_port=a.mavlink_port, zenoh_port=a.zenoh_port)
 
 
@@ -176,6 +179,11 @@ def _parser() -> tuple[StrictParser, dict[str, StrictParser]]:
     u.add_argument("--dashboard-port", type=int, default=8765)
     u.add_argument("--mavlink-port", type=int, default=14550)
     u.add_argument("--zenoh-port", type=int, default=7447)
+    u.add_argument("--no-gnss-bridge", action="store_true",
+                   help="do not serve UBX/RTCM 3 on TCP, a pty and NTRIP")
+    u.add_argument("--gnss-listen", default=None, metavar="HOST",
+                   help="address the GNSS bridge listens on (default 127.0.0.1; scenario "
+                        "[gnss_bridge] listen_host)")
     rep = sub.add_parser("report", help="re-evaluate a run folder", epilog=EXAMPLES["report"])
     rep.add_argument("run_folder", type=Path)
     sc = sub.add_parser("scenarios", help="list the scenarios", epilog=EXAMPLES["scenarios"])

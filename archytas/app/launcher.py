@@ -26,6 +26,7 @@ from typing import Any
 
 from archytas.app import runfolder
 from archytas.scenario import (
+    ENV_KEYS,
     ConfigError,
     Scenario,
     apply_overrides,
@@ -110,6 +111,12 @@ class Bench:
             ]
         )
         self.specs = list(wanted)
+        if specs is None and sc.gnss_bridge.enabled and (nodes is None or "gnss_bridge" in nodes):
+            from archytas.topology import GNSS_BRIDGE
+
+            at = next((i for i, n in enumerate(self.specs) if n.name == "flight_dynamics"),
+                      len(self.specs))
+            self.specs.insert(at, GNSS_BRIDGE)  # before the flight node starts the clock
         self.extra_env = extra_env or {}
         # Zenoh access control: on for the real topology unless ARCHYTAS_ZENOH_ACL=0
         if acl is None:
@@ -149,8 +156,7 @@ class Bench:
             }
         )
         # the resolved scenario file carries every override; do not let stale ones leak in
-        for var in ("ARCHYTAS_SEED", "ARCHYTAS_DURATION_S", "ARCHYTAS_MODE", "ARCHYTAS_PROFILE",
-                    "ARCHYTAS_IMU_GRADE", "ARCHYTAS_ESTIMATOR"):
+        for var in ENV_KEYS.values():
             env.pop(var, None)
         if env.get("CAN_INTERFACE", "archytas_loopback") == "archytas_loopback":
             env["CAN_INTERFACE"] = "archytas_loopback"
@@ -524,10 +530,34 @@ def run_replays(sc: Scenario, run_dir: Path, progress: bool = True) -> dict:
     return done
 
 
+def _bridge_addresses(bench: Bench, timeout_s: float = 10.0) -> str:
+    """What the GNSS bridge bound (it writes RUN/gnss_bridge.json once its ports are open)."""
+    import json
+
+    path = bench.run_dir / "gnss_bridge.json"
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        bench.check_alive()
+        try:
+            a = json.loads(path.read_text())
+        except (OSError, ValueError):
+            time.sleep(0.05)
+            continue
+        parts = [f"UBX tcp {a['ubx_tcp']}" if "ubx_tcp" in a else "",
+                 f"UBX pty {a['ubx_pty']}" if "ubx_pty" in a else "",
+                 f"RTCM 3 tcp {a['rtcm_tcp']}" if "rtcm_tcp" in a else "",
+                 f"NTRIP http://{a['ntrip']}" if "ntrip" in a else ""]
+        return "; ".join(p for p in parts if p)
+    return f"(the bridge wrote no {path.name} within {timeout_s:g} s)"
+
+
 def up(scenario: str, out_dir: Path | None = None, overrides: dict[str, Any] | None = None, *,
        dashboard_port: int = 8765, mavlink_port: int = 14550, zenoh_port: int = 7447) -> int:
     """Realtime bench for a ground station; Ctrl-C stops it and leaves no orphan."""
-    sc, run_dir = prepare(scenario, out_dir, overrides, default_mode="realtime")
+    ov = dict(overrides or {})
+    if ov.get("gnss_bridge.enabled") is None and not os.environ.get("ARCHYTAS_GNSS_BRIDGE"):
+        ov["gnss_bridge.enabled"] = True  # a live bench serves the GNSS wires to standard tools
+    sc, run_dir = prepare(scenario, out_dir, ov, default_mode="realtime")
     bench = Bench(sc, run_dir, zenoh_port=zenoh_port, mavlink_port=mavlink_port,
                   dashboard_port=dashboard_port)
     stop = threading.Event()
@@ -540,6 +570,8 @@ def up(scenario: str, out_dir: Path | None = None, overrides: dict[str, Any] | N
         print(f"  MAVLink to udp 127.0.0.1:{bench.mavlink_port}; dashboard "
               f"http://127.0.0.1:{dashboard_port}/ ; zenoh {bench.endpoint}; Ctrl-C stops",
               file=sys.stderr)
+        if sc.gnss_bridge.enabled:
+            print(f"  GNSS: {_bridge_addresses(bench)}", file=sys.stderr)
         announced = False
         while not stop.is_set():
             bench.check_alive()

@@ -13,6 +13,7 @@ Policy (default deny; anything not listed -- queries, liveliness, other keys -- 
 | ground_station | -- | archytas/** |
 | fault_injector | fault commands | fault state |
 | launcher | -- | clock acks and done, logs, fault state |
+| gnss_bridge | -- | rover UBX, base RTCM 3, clock/done |
 
 (the nav computer never hears truth), and every node may put its own ``clock/ack/<node>``,
 ``log/<node>`` and ``fault/state/<node>``
@@ -47,6 +48,7 @@ NODE_PUTS: dict[str, tuple[str, ...]] = {
     "ground_station": (),
     "fault_injector": (keys.FAULT_CMD,),
     "launcher": (),
+    "gnss_bridge": (),
 }
 NODE_SUBS: dict[str, tuple[str, ...]] = {
     "flight_dynamics": (keys.CLOCK_ACK_ALL, keys.FAULT_CMD),
@@ -61,6 +63,7 @@ NODE_SUBS: dict[str, tuple[str, ...]] = {
     "ground_station": (f"{keys.PREFIX}/**",),
     "fault_injector": (f"{keys.FAULT_STATE}/**",),
     "launcher": (keys.CLOCK_ACK_ALL, keys.CLOCK_DONE, f"{keys.LOG}/**", f"{keys.FAULT_STATE}/**"),
+    "gnss_bridge": (keys.ROVER_UBX, keys.BASE_RTCM3, keys.CLOCK_DONE),
 }
 OWN_KEYS = (keys.CLOCK_ACK, keys.LOG, keys.FAULT_STATE)  # + "/<node>"
 USERS = tuple(NODE_PUTS)
