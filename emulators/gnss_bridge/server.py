@@ -16,6 +16,7 @@ import asyncio
 import contextlib
 import errno
 import os
+import socket
 import termios
 import threading
 import tty
@@ -175,6 +176,14 @@ class GnssBridge:
         for cons in self._ubx + self._rtcm:
             if cons.writer is not None:
                 cons.writer.close()
+        # the consumers' handlers end on their closed connections; wait for them here (not at
+        # interpreter exit), cancelling only what does not end in time
+        me = asyncio.current_task()
+        pending = [t for t in asyncio.all_tasks() if t is not me]
+        if pending:
+            _, late = await asyncio.wait(pending, timeout=2.0)
+            for t in late:
+                t.cancel()
         if self._pty is not None:
             self._loop.remove_reader(self._pty[0])
             self._loop.remove_writer(self._pty[0])
@@ -265,6 +274,7 @@ class GnssBridge:
             writer.close()
             return False
         self.stats.connections[kind] += 1
+        _bound_send_buffer(writer, self.cfg.max_buffer_bytes)
         return True
 
     async def _ubx_client(self, reader: asyncio.StreamReader,
@@ -332,9 +342,14 @@ class GnssBridge:
             self.stats.refused["ntrip"] += 1
             await _close(writer)
             return
+        _bound_send_buffer(writer, self.cfg.max_buffer_bytes)
         cons = _Consumer(f"ntrip {_peer(writer)}", writer, chunked=d.version == 2)
         self._rtcm.append(cons)
         await self._drain_input(reader, cons, writer)
+
+    def consumers(self) -> dict[str, int]:
+        """Connected consumers now: UBX TCP clients, RTCM ones (TCP and NTRIP streams)."""
+        return {"ubx": len(self._ubx), "rtcm": len(self._rtcm)}
 
     def report(self) -> dict:
         """Counters (closed UBX connections' commands plus the live ones' and the pty's)."""
@@ -349,6 +364,16 @@ class GnssBridge:
                 "rtcm_frames_in": s.rtcm_in, "connections": dict(s.connections),
                 "refused": dict(s.refused), "dropped_frames": dict(s.dropped_frames),
                 "commands": dict(commands), "ntrip_requests": dict(s.ntrip_requests)}
+
+
+def _bound_send_buffer(writer: asyncio.StreamWriter, limit: int) -> None:
+    """The kernel's send buffer of a consumer's socket at most ``limit`` (Linux doubles it):
+    without it loopback TCP autotunes to megabytes, a stalled consumer would later get seconds of
+    stale frames, and ``max_buffer_bytes`` would bound only the part held in user space."""
+    sock = writer.get_extra_info("socket")
+    if sock is not None:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, max(4096, limit // 2))
 
 
 def _addr(server: asyncio.base_events.Server) -> str:
