@@ -94,7 +94,10 @@ class Monitor:
     """One GCS link.  ``run(stop)`` loops until ``stop`` is set; usable in-process by tests."""
 
     def __init__(self, state: LiveState, mavlink_port: int, tlog_path: Path | None = None,
-                 heartbeat_hz: float = 1.0, signing_key: bytes | None = None):
+                 heartbeat_hz: float = 1.0, signing_key: bytes | None = None,
+                 sim_epoch_unix_s: float | None = None):
+        """``sim_epoch_unix_s``: the scenario's start; tlog stamps are then simulated time
+        (``ground_station.tlog_clock``), else reception wall time."""
         mu = mavutil()
         self._mu = mu
         self.signing = None
@@ -115,6 +118,9 @@ class Monitor:
         self.state = state
         self.link = LinkTracker()
         self.tlog = TlogWriter(tlog_path) if tlog_path is not None else None
+        from ground_station.tlog_clock import SimTimeStamper
+
+        self.stamper = SimTimeStamper(sim_epoch_unix_s) if sim_epoch_unix_s is not None else None
         self.heartbeat_period_s = 1.0 / heartbeat_hz
         self.heartbeats_sent = 0
         self._last_hb = 0.0
@@ -164,7 +170,8 @@ class Monitor:
         now = time.monotonic()
         self.link.on_message(msg, now)
         if self.tlog is not None:
-            self.tlog.write(bytes(msg.get_msgbuf()))
+            self.tlog.write(bytes(msg.get_msgbuf()),
+                            self.stamper.unix_s(msg) if self.stamper is not None else None)
         self.state.on_mavlink(msg, now)
 
     def run(self, stop: threading.Event, on_tick=None) -> None:
@@ -186,6 +193,7 @@ class Monitor:
             "heartbeat_timeouts": s["heartbeat_timeouts"],
             "tlog_packets": self.tlog.packets if self.tlog else 0,
             "tlog_bytes": self.tlog.bytes if self.tlog else 0,
+            "tlog_stamps": "sim time" if self.stamper is not None else "wall time",
             "statustext": len([e for e in self.state.events if e["source"].startswith("mavlink")]),
             "commands_sent": self.commands_sent,
             "command_acks": [{"command": c, "result": r} for c, r in self.acks],
@@ -246,7 +254,8 @@ def main(ctx, args) -> int:
     from archytas.mavlink_security import key_from_env
 
     key = key_from_env()
-    mon = Monitor(state, port, ctx.run_dir / "telemetry.tlog", signing_key=key)
+    mon = Monitor(state, port, ctx.run_dir / "telemetry.tlog", signing_key=key,
+                  sim_epoch_unix_s=ctx.scenario.time.start_utc.timestamp())
     session, subs = None, []
     if not args.no_zenoh:
         from archytas.bus.zenoh_bus import open_client
