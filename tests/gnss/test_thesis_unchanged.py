@@ -5,7 +5,9 @@ Reference value: a SHA-256 digest of 40 epochs of both receivers (half-doublet s
 from the scenario, the rover flying east at 50 m/s 300 m over the seed's origin, the station
 on it) -- every Measurement's (prn, pr, cp, Doppler, C/N0, lock time) as float64 bytes and every
 UBX frame the rover encoder makes of the epoch -- computed on main before the change (commit
-4510550).  Tolerance: none (bit-identical)."""
+4510550).  Tolerance: none (bit-identical).  The frames are those of the messages the encoder made
+then (AID-HUI, RXM-RAWX, NAV-CLOCK, NAV-SAT, NAV-PVT, hMSL without a geoid); NAV-TIMEGPS and
+NAV-DOP, added since, are checked in test_ubx_autopilot_messages.py."""
 
 from __future__ import annotations
 
@@ -18,7 +20,10 @@ import numpy as np
 from archytas.frames import ecef_to_enu_matrix, geodetic_to_ecef
 from archytas.gnss.receiver import Receiver
 from archytas.scenario import load_scenario
+from archytas.contracts.ubx import message_name
 from emulators.gps_receiver.node import RoverUbxEncoder
+
+SEED_MESSAGES = {"AID-HUI", "RXM-RAWX", "NAV-CLOCK", "NAV-SAT", "NAV-PVT"}
 
 THESIS_DIGEST = "9f58f0ffbeacacdcd44d8d07841179e2cefe02cf9cb34121b9494a0de24d365b"
 
@@ -46,7 +51,8 @@ def _digest(profile: str) -> str:
                 h.update(np.array([m.prn, m.pr_m, m.cp_cycles, m.do_hz, m.cno_dbhz,
                                    m.locktime_ms]).tobytes())
             for fr in enc.frames(ep):
-                h.update(fr)
+                if message_name(fr) in SEED_MESSAGES:
+                    h.update(fr)
     return h.hexdigest()
 
 
