@@ -16,6 +16,7 @@ import asyncio
 import contextlib
 import errno
 import os
+import select
 import socket
 import termios
 import threading
@@ -79,6 +80,7 @@ class BridgeStats:
     dropped_frames: Counter[str] = field(default_factory=Counter)
     commands: Counter[str] = field(default_factory=Counter)
     ntrip_requests: Counter[str] = field(default_factory=Counter)
+    pty_frames_unheard: int = 0  # not written: no consumer had the pty open
 
 
 class GnssBridge:
@@ -93,9 +95,12 @@ class GnssBridge:
         self._ubx: list[_Consumer] = []
         self._rtcm: list[_Consumer] = []
         self._servers: list[asyncio.base_events.Server] = []
-        self._pty: tuple[int, int] | None = None  # (master, slave)
+        self._pty: int | None = None  # the master side
+        self._pty_poll = select.poll()
+        self._pty_reading = False
         self._pty_port: UbxPort | None = None
         self._pty_pending = bytearray()
+        self._pty_watch: asyncio.TimerHandle | None = None
         self._link: Path | None = None
         self.mounts = [ntrip.Mountpoint(cfg.mountpoint, "archytas reference station",
                                         "1004(1),1005(10),1019", cfg.station_lat_deg,
@@ -149,26 +154,62 @@ class GnssBridge:
             self._open_pty(Path(c.pty_link))
 
     def _open_pty(self, link: Path) -> None:
+        """A pty whose slave side is the serial port.  The bridge does not keep the slave open:
+        the master then reports a hang-up while no consumer has it open, and frames are not
+        written (a serial line with nobody listening loses them; written, they would wait in the
+        kernel and reach the next consumer stale)."""
         master, slave = os.openpty()
         # raw 8N1 at the configured baud on the slave: bytes pass unchanged (no CR/LF mapping,
-        # no echo); the baud is what the line says, a pty does not pace it
+        # no echo); the baud is what the line says, a pty does not pace it.  The settings stay
+        # with the pty while its master is open.
         tty.setraw(slave)
         attrs = termios.tcgetattr(slave)
         attrs[4] = attrs[5] = BAUDS[self.cfg.baud]
         termios.tcsetattr(slave, termios.TCSANOW, attrs)
+        device = os.ttyname(slave)
+        os.close(slave)
         os.set_blocking(master, False)
         link.parent.mkdir(parents=True, exist_ok=True)
         if link.is_symlink() or link.exists():
             if not link.is_symlink():
+                os.close(master)
                 raise FileExistsError(f"pty link {link} exists and is not a symlink")
             link.unlink()
-        link.symlink_to(os.ttyname(slave))
+        link.symlink_to(device)
         self._link = link
-        self._pty = (master, slave)
+        self._pty = master
+        self._pty_poll.register(master, select.POLLOUT)
         self._pty_port = UbxPort(self.cfg.epoch_interval_ms, self.cfg.baud)
-        self._loop.add_reader(master, self._pty_readable)
+        self._pty_check()
         self.addresses["ubx_pty"] = str(link)
-        self.addresses["ubx_pty_device"] = os.ttyname(slave)
+        self.addresses["ubx_pty_device"] = device
+
+    def _pty_open_by_consumer(self) -> bool:
+        return not any(ev & select.POLLHUP for _, ev in self._pty_poll.poll(0))
+
+    def _pty_check(self) -> None:
+        """Every 0.2 s: read commands while a consumer has the port open; when none has, stop
+        reading (the master would be readable with EIO forever) and drop what waits for it."""
+        if self._pty is None:
+            return
+        if self._pty_open_by_consumer():
+            if not self._pty_reading:
+                self._loop.add_reader(self._pty, self._pty_readable)
+                self._pty_reading = True
+        else:
+            self._pty_hangup()
+        self._pty_watch = self._loop.call_later(0.2, self._pty_check)
+
+    def _pty_hangup(self) -> None:
+        if self._pty is None:
+            return
+        if self._pty_reading:
+            self._loop.remove_reader(self._pty)
+            self._pty_reading = False
+        self._loop.remove_writer(self._pty)
+        self._pty_pending.clear()
+        with contextlib.suppress(OSError):
+            termios.tcflush(self._pty, termios.TCIOFLUSH)  # what the last consumer left unread
 
     async def _close(self) -> None:
         for s in self._servers:
@@ -185,11 +226,12 @@ class GnssBridge:
             for t in late:
                 t.cancel()
         if self._pty is not None:
-            self._loop.remove_reader(self._pty[0])
-            self._loop.remove_writer(self._pty[0])
-            for fd in self._pty:
-                with contextlib.suppress(OSError):
-                    os.close(fd)
+            if self._pty_watch is not None:
+                self._pty_watch.cancel()
+            self._pty_hangup()
+            with contextlib.suppress(OSError):
+                os.close(self._pty)
+            self._pty = None
         if self._link is not None:
             with contextlib.suppress(OSError):
                 self._link.unlink()
@@ -227,6 +269,11 @@ class GnssBridge:
 
     # ------------------------------------------------------------------ pty
     def _pty_write(self, frame: bytes) -> None:
+        if self._pty is None:
+            return
+        if not self._pty_open_by_consumer():
+            self.stats.pty_frames_unheard += 1
+            return
         if len(self._pty_pending) + len(frame) > self.cfg.max_buffer_bytes:
             self.stats.dropped_frames["pty"] += 1
             return
@@ -238,22 +285,23 @@ class GnssBridge:
     def _pty_flush(self) -> None:
         if self._pty is None:
             return
-        master = self._pty[0]
         try:
-            n = os.write(master, self._pty_pending)
+            n = os.write(self._pty, self._pty_pending)
             del self._pty_pending[:n]
         except BlockingIOError:
             pass
         except OSError as exc:
-            if exc.errno not in (errno.EIO, errno.EAGAIN):
+            if exc.errno != errno.EIO:
                 raise
+            self._pty_hangup()  # the consumer closed the port meanwhile
+            return
         if self._pty_pending:
-            self._loop.add_writer(master, self._pty_writable)
+            self._loop.add_writer(self._pty, self._pty_writable)
 
     def _pty_writable(self) -> None:
         if self._pty is None:
             return
-        self._loop.remove_writer(self._pty[0])
+        self._loop.remove_writer(self._pty)
         if self._pty_pending:
             self._pty_flush()
 
@@ -261,8 +309,11 @@ class GnssBridge:
         if self._pty is None or self._pty_port is None:
             return
         try:
-            data = os.read(self._pty[0], 4096)
-        except (BlockingIOError, OSError):
+            data = os.read(self._pty, 4096)
+        except BlockingIOError:
+            return
+        except OSError:  # EIO: no consumer has the port open any more
+            self._pty_hangup()
             return
         for answer in self._pty_port.feed(data):
             self._pty_write(answer)
@@ -363,7 +414,8 @@ class GnssBridge:
         return {"addresses": dict(self.addresses), "ubx_frames_in": s.ubx_in,
                 "rtcm_frames_in": s.rtcm_in, "connections": dict(s.connections),
                 "refused": dict(s.refused), "dropped_frames": dict(s.dropped_frames),
-                "commands": dict(commands), "ntrip_requests": dict(s.ntrip_requests)}
+                "commands": dict(commands), "ntrip_requests": dict(s.ntrip_requests),
+                "pty_frames_unheard": s.pty_frames_unheard}
 
 
 def _bound_send_buffer(writer: asyncio.StreamWriter, limit: int) -> None:

@@ -367,3 +367,40 @@ def test_garbage_from_consumers_never_stops_the_bridge(bridge, frames):
         assert s.recv(4096).startswith(b"HTTP/1.0 400 Bad Request")
     reqs = b.report()["ntrip_requests"]
     assert reqs.get("incomplete", 0) + reqs.get("400 Bad Request", 0) >= 6, reqs
+
+
+def test_pty_is_a_serial_line_answers_and_no_stale_frames(bridge, frames):
+    import os
+    import termios
+
+    from pyubx2 import POLL, UBXMessage
+
+    b, addr = bridge
+    link = addr["ubx_pty"]
+    # GIVEN nobody has the port open: frames are not kept for a later consumer
+    publish(b, "ubx", frames["ubx"][:20])
+    assert wait_for(lambda: b.report()["pty_frames_unheard"] == 20, 5)
+    fd = os.open(link, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    try:
+        # THEN an opener finds the line raw (no echo, no CR/LF mapping) at the configured baud
+        attrs = termios.tcgetattr(fd)
+        assert not attrs[3] & (termios.ICANON | termios.ECHO) and attrs[4] == termios.B115200
+        time.sleep(0.3)  # the bridge notices the opener within its 0.2 s check
+        with pytest.raises(BlockingIOError):
+            os.read(fd, 65536)  # nothing stale
+        # WHEN frames cross while it is open, and it polls MON-VER
+        os.write(fd, UBXMessage("MON", "MON-VER", POLL).serialize())
+        time.sleep(0.3)
+        publish(b, "ubx", frames["ubx"][20:40])
+        want = b"".join(frames["ubx"][20:40])
+        got = b""
+        deadline = time.monotonic() + 5
+        while len(got) < len(want) + 168 and time.monotonic() < deadline:
+            try:
+                got += os.read(fd, 65536)
+            except BlockingIOError:
+                time.sleep(0.02)
+        # THEN it reads the MON-VER answer and the frames, unchanged
+        assert got[:4] == b"\xb5\x62\x0a\x04" and got[168:] == want
+    finally:
+        os.close(fd)
