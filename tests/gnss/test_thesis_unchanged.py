@@ -17,10 +17,10 @@ from dataclasses import replace
 
 import numpy as np
 
+from archytas.contracts.ubx import message_name
 from archytas.frames import ecef_to_enu_matrix, geodetic_to_ecef
 from archytas.gnss.receiver import Receiver
 from archytas.scenario import load_scenario
-from archytas.contracts.ubx import message_name
 from emulators.gps_receiver.node import RoverUbxEncoder
 
 SEED_MESSAGES = {"AID-HUI", "RXM-RAWX", "NAV-CLOCK", "NAV-SAT", "NAV-PVT"}
