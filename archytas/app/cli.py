@@ -17,6 +17,7 @@ import importlib
 import json
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 from archytas.scenario import ConfigError, available
 
@@ -49,7 +50,7 @@ class StrictParser(argparse.ArgumentParser):
     def valid_flags(self) -> list[str]:
         return sorted(o for a in self._actions for o in a.option_strings)
 
-    def error(self, message: str):
+    def error(self, message: str) -> NoReturn:
         if message.startswith("unrecognized arguments"):
             message += f"\nvalid options of '{self.prog}': {', '.join(self.valid_flags())}"
         super().error(message)  # prints the usage and exits 2

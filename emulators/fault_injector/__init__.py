@@ -191,6 +191,12 @@ def login_for(endpoint: str, run_dir: str | None) -> tuple[str | None, str | Non
     return user, password, f"{folder}/zenoh/users.txt"
 
 
+def _matching(pub) -> bool:
+    """Whether a subscriber matches the publisher (zenoh's MatchingStatus; some stubs say bool)."""
+    status = pub.matching_status
+    return bool(getattr(status, "matching", status))
+
+
 def publish(payload: bytes, endpoint: str | None, run_dir: str | None = None,
             timeout_s: float = 5.0) -> None:
     """Put ``payload`` on the fault command key; ConnectionError (with the reason) if the router
@@ -213,7 +219,7 @@ def publish(payload: bytes, endpoint: str | None, run_dir: str | None = None,
     try:
         pub = reliable_publisher(session, keys.FAULT_CMD)
         deadline = time.monotonic() + timeout_s
-        while not pub.matching_status.matching:
+        while not _matching(pub):
             if time.monotonic() > deadline:
                 raise ConnectionError(f"router {ep} reached, but no node subscribed to "
                                       f"{keys.FAULT_CMD} within {timeout_s:g} s")

@@ -244,6 +244,8 @@ class GnssBridge:
         self._loop.call_soon_threadsafe(self._fan_rtcm, bytes(frame))
 
     def _fan_ubx(self, frame: bytes) -> None:
+        if not frame:
+            return  # an empty sample is no frame (and would end an NTRIP v2 chunked stream)
         self.stats.ubx_in += 1
         for cons in self._ubx:
             if cons.port is not None and cons.port.wants(frame):
@@ -252,6 +254,8 @@ class GnssBridge:
             self._pty_write(frame)
 
     def _fan_rtcm(self, frame: bytes) -> None:
+        if not frame:
+            return
         self.stats.rtcm_in += 1
         for cons in self._rtcm:
             self._send(cons, ntrip.chunk(frame) if cons.chunked else frame)
