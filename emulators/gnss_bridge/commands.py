@@ -17,6 +17,12 @@ The receiver emulated is a u-blox M8 (protocol 18, the message layouts of
 - CFG-PRT poll (0-1 bytes): CFG-PRT (UART1), ACK-ACK.  Set (20 bytes): ACK-ACK, baud recorded.
 - CFG-VALSET: ACK-ACK if every key is CFG-MSGOUT-UBX_* on UART1/USB (as CFG-MSG), CFG-RATE-MEAS
   / -NAV (as CFG-RATE) or CFG-UART1-BAUDRATE; ACK-NAK otherwise, nothing applied (atomic).
+- CFG-NAV5, CFG-NAVX5, CFG-SBAS, CFG-GNSS, CFG-INF, CFG-TP5, CFG-ITFM, CFG-CFG, CFG-PM2,
+  CFG-RXM (the settings autopilot and gpsd drivers write, then read back): a set whose length
+  is the message's is recorded and gets ACK-ACK; a poll is answered with the payload recorded
+  last, then ACK-ACK (ACK-NAK when none was set).  They do not change the emulated solution:
+  its receiver model has no dynamic-model filter, no SBAS and no other constellation, and this
+  is said here rather than by refusing, which would stop those drivers' configuration.
 - Any other CFG message: ACK-NAK (not implemented here: a NAK says so, where silence would make
   a driver wait for its timeout).
 - Anything else valid (NAV/RXM polls, ...): nothing (counted).  Bad checksum, garbage, NMEA,
@@ -44,8 +50,17 @@ EMITTED: dict[tuple[int, int], str] = {
 }
 MON_VER_STRINGS = ("ROM CORE 3.01 (107888)", "00080000",
                    ("FWVER=SPG 3.01", "PROTVER=18.00", "MOD=ARCHYTAS-EMU", "GPS"))
+# settings recorded and echoed, no effect on the solution: (class, id) -> (name, set lengths)
+RECORDED: dict[tuple[int, int], tuple[str, tuple[int, ...]]] = {
+    (0x06, 0x24): ("CFG-NAV5", (36,)), (0x06, 0x23): ("CFG-NAVX5", (40, 44)),
+    (0x06, 0x16): ("CFG-SBAS", (8,)), (0x06, 0x3E): ("CFG-GNSS", ()),  # 4 + 8 n
+    (0x06, 0x02): ("CFG-INF", ()),  # 10 n (a 1-byte payload is its poll)
+    (0x06, 0x31): ("CFG-TP5", (32,)), (0x06, 0x39): ("CFG-ITFM", (8,)),
+    (0x06, 0x09): ("CFG-CFG", (12, 13)), (0x06, 0x3B): ("CFG-PM2", (44, 48)),
+    (0x06, 0x11): ("CFG-RXM", (2,)),
+}
 CFG_NAMES = {ubx.CFG_MSG: "CFG-MSG", ubx.CFG_RATE: "CFG-RATE", ubx.CFG_PRT: "CFG-PRT",
-             ubx.CFG_VALSET: "CFG-VALSET"}
+             ubx.CFG_VALSET: "CFG-VALSET", **{k: v[0] for k, v in RECORDED.items()}}
 IN_PROTO = 0x01 | 0x02 | 0x20  # UBX, NMEA, RTCM 3 accepted (NMEA and RTCM are read and dropped)
 OUT_PROTO = 0x01  # UBX only
 
@@ -60,6 +75,7 @@ class UbxPort:
     counts: Counter[str] = field(default_factory=Counter)
     _buf: bytearray = field(default_factory=bytearray)
     _sent: Counter[tuple[int, int]] = field(default_factory=Counter)
+    settings: dict[tuple[int, int], bytes] = field(default_factory=dict)  # RECORDED, last set
 
     # ------------------------------------------------------------------ output side
     def wants(self, frame_bytes: bytes) -> bool:
@@ -140,6 +156,8 @@ class UbxPort:
                 return self._cfg_prt(payload)
             if key == ubx.CFG_VALSET:
                 return self._cfg_valset(frame)
+            if key in RECORDED:
+                return self._cfg_recorded(key, payload)
         except (ValueError, KeyError, IndexError, TypeError):
             return self._ack(key, False, "unparsable")
         return self._ack(key, False, "not implemented")
@@ -195,6 +213,20 @@ class UbxPort:
                 return self._ack(ubx.CFG_PRT, False, "baud rate 0")
             self.baud = baud
         return self._ack(ubx.CFG_PRT, True, "set")
+
+    def _cfg_recorded(self, key: tuple[int, int], p: bytes) -> list[bytes]:
+        _, lengths = RECORDED[key]
+        is_poll = not p or (key == (0x06, 0x02) and len(p) == 1)  # CFG-INF polls by protocol
+        if is_poll:
+            if key == (0x06, 0x02) or key not in self.settings:
+                return self._ack(key, False, "poll of a setting never made")
+            return [ubx.frame(*key, self.settings[key])] + self._ack(key, True, "poll")
+        ok = len(p) in lengths if lengths else (
+            (len(p) - 4) % 8 == 0 if key == (0x06, 0x3E) else len(p) % 10 == 0)
+        if not ok:
+            return self._ack(key, False, "bad length")
+        self.settings[key] = bytes(p)
+        return self._ack(key, True, "recorded, no effect")
 
     def _cfg_valset(self, frame: bytes) -> list[bytes]:
         from pyubx2 import SET, UBXMessage, UBXReader

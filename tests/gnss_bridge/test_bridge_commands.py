@@ -86,10 +86,26 @@ def test_cfg_valset_known_keys_applied_unknown_refused_atomically():
     assert ack(a) == ("ACK-NAK", 6, 0x8A) and not p.wants(pvt)  # nothing applied
 
 
+def test_driver_settings_recorded_and_echoed():
+    p = port()
+    # a poll before any set: nothing to echo
+    (a,) = answers(p, UBXMessage("CFG", "CFG-NAV5", POLL))
+    assert ack(a) == ("ACK-NAK", 6, 0x24)
+    # ArduPilot / PX4: dynamic model airborne <4g (8), then read back
+    (a,) = answers(p, UBXMessage("CFG", "CFG-NAV5", SET, dynModel=8, fixMode=2))
+    assert ack(a) == ("ACK-ACK", 6, 0x24)
+    r, a = answers(p, UBXMessage("CFG", "CFG-NAV5", POLL))
+    assert (r.identity, r.dynModel, r.fixMode, a.identity) == ("CFG-NAV5", 8, 2, "ACK-ACK")
+    (a,) = answers(p, UBXMessage("CFG", "CFG-SBAS", SET, mode=0))
+    assert ack(a) == ("ACK-ACK", 6, 0x16)
+    (a,) = answers(p, ubx.frame(6, 0x24, b"\0" * 35))  # CFG-NAV5 one byte short
+    assert ack(a) == ("ACK-NAK", 6, 0x24)
+
+
 def test_unimplemented_cfg_is_nakked_other_classes_ignored():
     p = port()
-    (a,) = answers(p, UBXMessage("CFG", "CFG-NAV5", SET, dynModel=8))
-    assert ack(a) == ("ACK-NAK", 6, 0x24)
+    (a,) = answers(p, UBXMessage("CFG", "CFG-ODO", SET, useODO=1))
+    assert ack(a) == ("ACK-NAK", 6, 0x1E)
     assert answers(p, UBXMessage("NAV", "NAV-PVT", POLL)) == []
     assert p.counts["ignored"] == 1
 
