@@ -12,6 +12,8 @@ field names are the interface description's and pyubx2's):
 | AID-HUI | 0x0B 0x02 | 72 | first epoch and every 30 s |
 | NAV-TIMEGPS | 0x01 0x20 | 16 | every epoch |
 | NAV-DOP | 0x01 0x04 | 18 | every epoch |
+| NAV-STATUS | 0x01 0x03 | 16 | every epoch |
+| NAV-VELNED | 0x01 0x12 | 36 | every epoch |
 
 Answers on the GNSS bridge's ports only (never on Zenoh; ``emulators.gnss_bridge``): ACK-ACK /
 ACK-NAK (0x05 0x01 / 0x00, 2 bytes), MON-VER (0x0A 0x04, 40 + 30 n), and the poll answers
@@ -24,6 +26,9 @@ CFG-MSG (0x06 0x01, 8), CFG-RATE (0x06 0x08, 6), CFG-PRT (0x06 0x00, 20).
 - NAV-CLOCK: receiver clock bias (ns) and drift (ns/s);
 - AID-HUI: GPS health, UTC and ionosphere parameters (Klobuchar alpha/beta as float32);
 - NAV-TIMEGPS: GPS time of the navigation epoch (iTOW + fTOW, week, leap seconds, accuracy);
+- NAV-STATUS: fix type and flags, time to first fix and time since start (older drivers and
+  gpsd read the fix state from it);
+- NAV-VELNED: velocity in north/east/down, 3D and ground speed, course (cm/s, 1e-5 deg);
 - NAV-DOP: dilutions of precision of the receiver's own fix (0.01 units), which autopilot drivers
   (ArduPilot's AP_GPS_UBLOX, PX4's gps driver) read for HDOP/VDOP.
 
@@ -56,6 +61,8 @@ NAV_CLOCK = (0x01, 0x22)
 AID_HUI = (0x0B, 0x02)
 NAV_TIMEGPS = (0x01, 0x20)
 NAV_DOP = (0x01, 0x04)
+NAV_STATUS = (0x01, 0x03)
+NAV_VELNED = (0x01, 0x12)
 ACK_ACK = (0x05, 0x01)
 ACK_NAK = (0x05, 0x00)
 MON_VER = (0x0A, 0x04)
@@ -206,7 +213,33 @@ class NavDop:
     e_dop: float
 
 
-UbxMessage = RawxEpoch | NavPvt | NavSat | NavClock | IonoUtc | NavTimeGps | NavDop
+@dataclass(frozen=True)
+class NavStatus:
+    itow_ms: int
+    gps_fix: int  # 0 no fix, 2 2D, 3 3D
+    gps_fix_ok: bool
+    diff_soln: bool
+    wkn_set: bool
+    tow_set: bool
+    ttff_ms: int
+    msss_ms: int
+
+
+@dataclass(frozen=True)
+class NavVelNed:
+    itow_ms: int
+    vel_n_mps: float
+    vel_e_mps: float
+    vel_d_mps: float
+    speed_mps: float  # 3D
+    g_speed_mps: float
+    heading_deg: float
+    s_acc_mps: float
+    c_acc_deg: float
+
+
+UbxMessage = (RawxEpoch | NavPvt | NavSat | NavClock | IonoUtc | NavTimeGps | NavDop | NavStatus
+              | NavVelNed)
 
 # ------------------------------------------------------------------ framing
 
@@ -236,6 +269,8 @@ _CLOCK = struct.Struct("<IiiII")
 _HUI = struct.Struct("<IddihhhhhhffffffffI")
 _TIMEGPS = struct.Struct("<IihbBI")
 _DOP = struct.Struct("<I7H")
+_STATUS = struct.Struct("<IBBBBII")
+_VELNED = struct.Struct("<IiiiIIiII")
 _CFG_RATE = struct.Struct("<HHH")
 _CFG_PRT_UART = struct.Struct("<BBHIIHHHH")
 
@@ -311,6 +346,20 @@ def encode_nav_dop(d: NavDop) -> bytes:
         d.g_dop, d.p_dop, d.t_dop, d.v_dop, d.h_dop, d.n_dop, d.e_dop))))
 
 
+def encode_nav_status(st: NavStatus) -> bytes:
+    flags = (1 if st.gps_fix_ok else 0) | (2 if st.diff_soln else 0) | (4 if st.wkn_set else 0) \
+        | (8 if st.tow_set else 0)
+    return frame(*NAV_STATUS, _STATUS.pack(st.itow_ms, st.gps_fix, flags, 0, 0,
+                                           max(0, st.ttff_ms), max(0, st.msss_ms)))
+
+
+def encode_nav_velned(v: NavVelNed) -> bytes:
+    return frame(*NAV_VELNED, _VELNED.pack(
+        v.itow_ms, _i(v.vel_n_mps, 0.01), _i(v.vel_e_mps, 0.01), _i(v.vel_d_mps, 0.01),
+        max(0, _i(v.speed_mps, 0.01)), max(0, _i(v.g_speed_mps, 0.01)),
+        _i(v.heading_deg, 1e-5), max(0, _i(v.s_acc_mps, 0.01)), max(0, _i(v.c_acc_deg, 1e-5))))
+
+
 def encode_ack(cls: int, mid: int, ok: bool) -> bytes:
     """ACK-ACK (ok) or ACK-NAK for the CFG message (cls, mid) received."""
     return frame(*(ACK_ACK if ok else ACK_NAK), bytes((cls & 0xFF, mid & 0xFF)))
@@ -366,13 +415,18 @@ def encode(msg: UbxMessage) -> bytes:
         return encode_nav_timegps(msg)
     if isinstance(msg, NavDop):
         return encode_nav_dop(msg)
+    if isinstance(msg, NavStatus):
+        return encode_nav_status(msg)
+    if isinstance(msg, NavVelNed):
+        return encode_nav_velned(msg)
     raise TypeError(f"cannot encode {type(msg).__name__} as UBX")
 
 
 # ------------------------------------------------------------------ decoder
 
 _KNOWN = {RXM_RAWX: "RXM-RAWX", NAV_PVT: "NAV-PVT", NAV_SAT: "NAV-SAT", NAV_CLOCK: "NAV-CLOCK",
-          AID_HUI: "AID-HUI", NAV_TIMEGPS: "NAV-TIMEGPS", NAV_DOP: "NAV-DOP"}
+          AID_HUI: "AID-HUI", NAV_TIMEGPS: "NAV-TIMEGPS", NAV_DOP: "NAV-DOP",
+          NAV_STATUS: "NAV-STATUS", NAV_VELNED: "NAV-VELNED"}
 
 
 def _length_ok(key: tuple[int, int], n: int) -> bool:
@@ -380,7 +434,8 @@ def _length_ok(key: tuple[int, int], n: int) -> bool:
         return n >= 16 and (n - 16) % 32 == 0
     if key == NAV_SAT:
         return n >= 8 and (n - 8) % 12 == 0
-    return n == {NAV_PVT: 92, NAV_CLOCK: 20, AID_HUI: 72, NAV_TIMEGPS: 16, NAV_DOP: 18}[key]
+    return n == {NAV_PVT: 92, NAV_CLOCK: 20, AID_HUI: 72, NAV_TIMEGPS: 16, NAV_DOP: 18,
+                 NAV_STATUS: 16, NAV_VELNED: 36}[key]
 
 
 def _count_ok(key: tuple[int, int], payload: bytes) -> bool:
@@ -548,6 +603,15 @@ def _from_pyubx2(key: tuple[int, int], m) -> UbxMessage | None:
     if key == NAV_DOP:
         return NavDop(itow_ms=m.iTOW, g_dop=m.gDOP, p_dop=m.pDOP, t_dop=m.tDOP, v_dop=m.vDOP,
                       h_dop=m.hDOP, n_dop=m.nDOP, e_dop=m.eDOP)
+    if key == NAV_STATUS:
+        return NavStatus(itow_ms=m.iTOW, gps_fix=m.gpsFix, gps_fix_ok=bool(m.gpsFixOk),
+                         diff_soln=bool(m.diffSoln), wkn_set=bool(m.wknSet),
+                         tow_set=bool(m.towSet), ttff_ms=m.ttff, msss_ms=m.msss)
+    if key == NAV_VELNED:
+        return NavVelNed(itow_ms=m.iTOW, vel_n_mps=m.velN / 100, vel_e_mps=m.velE / 100,
+                         vel_d_mps=m.velD / 100, speed_mps=m.speed / 100,
+                         g_speed_mps=m.gSpeed / 100, heading_deg=m.heading,
+                         s_acc_mps=m.sAcc / 100, c_acc_deg=m.cAcc)
     flags = int.from_bytes(m.flags, "little") if isinstance(m.flags, bytes) else int(m.flags)
     hm = m.health
     health = int.from_bytes(hm, "little") if isinstance(hm, bytes) else int(hm)

@@ -46,7 +46,7 @@ MAX_PENDING = 16384  # bytes kept while waiting for the rest of a frame
 EMITTED: dict[tuple[int, int], str] = {
     ubx.RXM_RAWX: "RXM-RAWX", ubx.NAV_PVT: "NAV-PVT", ubx.NAV_SAT: "NAV-SAT",
     ubx.NAV_CLOCK: "NAV-CLOCK", ubx.AID_HUI: "AID-HUI", ubx.NAV_TIMEGPS: "NAV-TIMEGPS",
-    ubx.NAV_DOP: "NAV-DOP",
+    ubx.NAV_DOP: "NAV-DOP", ubx.NAV_STATUS: "NAV-STATUS", ubx.NAV_VELNED: "NAV-VELNED",
 }
 MON_VER_STRINGS = ("ROM CORE 3.01 (107888)", "00080000",
                    ("FWVER=SPG 3.01", "PROTVER=18.00", "MOD=ARCHYTAS-EMU", "GPS"))

@@ -4,7 +4,7 @@ Reads the truth antenna state on ``keys.TRUTH``, runs ``archytas.gnss.receiver.R
 "rover") at ``scenario.gnss.rate_hz`` exactly on GPS-time epoch boundaries, and publishes each
 UBX frame as one Zenoh sample on ``keys.ROVER_UBX`` (reliable, blocking).  Per epoch, in order:
 [AID-HUI on the first epoch and every 30 s], RXM-RAWX, NAV-CLOCK, NAV-SAT, NAV-TIMEGPS, NAV-DOP,
-NAV-PVT (NAV-PVT closes the epoch, as u-blox receivers end their epoch output with it by default
+NAV-STATUS, NAV-VELNED, NAV-PVT (NAV-PVT closes the epoch, as u-blox receivers end their epoch output with it by default
 order).  NAV-DOP is computed from the same satellites and weights as NAV-PVT's pDOP (every
 tracked satellite, unweighted), with its north and east parts; NAV-PVT's ``hMSL`` is the fix's
 ellipsoid height minus the EGM96 undulation (``archytas.geoid``), or the ellipsoid height with a
@@ -110,6 +110,8 @@ class RoverUbxEncoder:
         self._uere_sa_m = math.sqrt(p.code_sigma_m**2 + p.sa_sigma_m**2 + 1.0)
         self._uere_nosa_m = math.sqrt(p.code_sigma_m**2 + 1.0)
         self._last_hui: float | None = None
+        self._t_start: float | None = None  # the first epoch: NAV-STATUS msss counts from it
+        self._ttff_ms: int | None = None
 
     def frames(self, ep: ReceiverEpoch) -> list[bytes]:
         out = []
@@ -157,8 +159,33 @@ class RoverUbxEncoder:
         out.append(ubx.encode_nav_sat(ubx.NavSat(itow, svs)))
         out.append(ubx.encode_nav_timegps(self._timegps(ep, t, itow, leap)))
         out.append(ubx.encode_nav_dop(self._dop(ep, itow)))
+        out.append(ubx.encode_nav_status(self._status(ep, t, itow)))
+        out.append(ubx.encode_nav_velned(self._velned(ep, itow)))
         out.append(ubx.encode_nav_pvt(self._pvt(ep, itow, utc)))
         return out
+
+    def _status(self, ep: ReceiverEpoch, t: float, itow: int) -> ubx.NavStatus:
+        if self._t_start is None:
+            self._t_start = t
+        msss = int(round((t - self._t_start) * 1000.0))
+        valid = ep.fix.valid
+        if valid and self._ttff_ms is None:
+            self._ttff_ms = msss
+        return ubx.NavStatus(itow_ms=itow, gps_fix=3 if valid else 0, gps_fix_ok=valid,
+                             diff_soln=False, wkn_set=valid, tow_set=valid,
+                             ttff_ms=self._ttff_ms or 0, msss_ms=msss)
+
+    def _velned(self, ep: ReceiverEpoch, itow: int) -> ubx.NavVelNed:
+        f = ep.fix
+        if not f.valid:
+            return ubx.NavVelNed(itow, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 100.0, 180.0)
+        v = ecef_to_enu_matrix(f.lat_rad, f.lon_rad) @ f.vel_ecef_mps
+        gs = float(np.hypot(v[0], v[1]))
+        return ubx.NavVelNed(itow_ms=itow, vel_n_mps=float(v[1]), vel_e_mps=float(v[0]),
+                             vel_d_mps=float(-v[2]), speed_mps=float(np.linalg.norm(v)),
+                             g_speed_mps=gs, heading_deg=math.degrees(math.atan2(v[0], v[1]))
+                             % 360.0, s_acc_mps=0.1 * ep.dop.pdop,
+                             c_acc_deg=180.0 if gs < 1 else 5.0)
 
     def _timegps(self, ep: ReceiverEpoch, t: float, itow: int, leap: int) -> ubx.NavTimeGps:
         tow = t % 604_800.0

@@ -6,8 +6,8 @@ from the scenario, the rover flying east at 50 m/s 300 m over the seed's origin,
 on it) -- every Measurement's (prn, pr, cp, Doppler, C/N0, lock time) as float64 bytes and every
 UBX frame the rover encoder makes of the epoch -- computed on main before the change (commit
 4510550).  Tolerance: none (bit-identical).  The frames are those of the messages the encoder made
-then (AID-HUI, RXM-RAWX, NAV-CLOCK, NAV-SAT, NAV-PVT, hMSL without a geoid); NAV-TIMEGPS and
-NAV-DOP, added since, are checked in test_ubx_autopilot_messages.py."""
+then (AID-HUI, RXM-RAWX, NAV-CLOCK, NAV-SAT, NAV-PVT, hMSL without a geoid); NAV-TIMEGPS,
+NAV-DOP, NAV-STATUS and NAV-VELNED, added since, are checked in test_ubx_autopilot_messages.py."""
 
 from __future__ import annotations
 

@@ -21,6 +21,10 @@ TG = U.NavTimeGps(itow_ms=295212000, ftow_ns=-1234, week=2300, leap_s=18, t_acc_
 # quarter values: pyubx2 scales by truncation (0.94 / 0.01 = 93.999... -> 93), ours rounds
 DOP = U.NavDop(295212000, 1.75, 1.5, 0.75, 1.25, 1.0, 0.5, 0.25)
 
+ST = U.NavStatus(295212000, 3, True, False, True, True, 31000, 45123)
+# pyubx2 scales heading and cAcc by truncation (270 / 1e-5 -> 26999999): values it scales exactly
+VN = U.NavVelNed(295212000, 1.25, -50.5, 0.75, 50.5, 50.25, 90.0, 0.25, 180.0)
+
 GOLDEN = {
     "NAV-TIMEGPS": (U.encode_nav_timegps(TG),
                     "b56201201000e09398112efbfffffc0812070e0000009f1b",
@@ -30,6 +34,15 @@ GOLDEN = {
                 "b56201041200e0939811af0096004b007d00640032001900ef96",
                 UBXMessage("NAV", "NAV-DOP", GET, iTOW=295212000, gDOP=1.75, pDOP=1.5,
                            tDOP=0.75, vDOP=1.25, hDOP=1.0, nDOP=0.5, eDOP=0.25)),
+    "NAV-STATUS": (U.encode_nav_status(ST),
+                   "b56201031000e0939811030d00001879000043b00000c415",
+                   UBXMessage("NAV", "NAV-STATUS", GET, iTOW=295212000, gpsFix=3, gpsFixOk=1,
+                              wknSet=1, towSet=1, ttff=31000, msss=45123)),
+    "NAV-VELNED": (U.encode_nav_velned(VN),
+                   "b56201122400e09398117d00000046ecffff4b000000ba130000a1130000405489001900000080a812013d32",
+                   UBXMessage("NAV", "NAV-VELNED", GET, iTOW=295212000, velN=125, velE=-5050,
+                              velD=75, speed=5050, gSpeed=5025, heading=90.0, sAcc=25,
+                              cAcc=180.0)),
     "ACK-ACK": (U.encode_ack(0x06, 0x01, True), "b5620501020006010f38",
                 UBXMessage("ACK", "ACK-ACK", GET, clsID=0x06, msgID=0x01)),
     "ACK-NAK": (U.encode_ack(0x06, 0x8A, False), "b56205000200068a97bc",
@@ -78,6 +91,8 @@ def test_mon_ver_fields():
 def test_decoder_round_trip_and_rejects():
     d = U.UbxDecoder()
     assert d.feed(U.encode_nav_timegps(TG)) == TG
+    assert d.feed(U.encode_nav_status(ST)) == ST
+    assert d.feed(U.encode_nav_velned(VN)) == VN
     back = d.feed(U.encode_nav_dop(DOP))
     assert back == DOP
     bad = U.frame(*U.NAV_DOP, b"\0" * 16)  # 2 bytes short of the definition
@@ -162,16 +177,18 @@ def rover_epochs():
     by_epoch: dict[int, dict[str, object]] = {}
     for f in rover_frames(6.0):
         m = UBXReader.parse(f)
-        if m.identity in ("NAV-PVT", "NAV-DOP", "NAV-TIMEGPS", "RXM-RAWX"):
+        if m.identity in ("NAV-PVT", "NAV-DOP", "NAV-TIMEGPS", "NAV-STATUS", "NAV-VELNED",
+                          "RXM-RAWX"):
             by_epoch.setdefault(-1 if m.identity == "RXM-RAWX" else m.iTOW, {})[m.identity] = m
     by_epoch.pop(-1, None)
     return by_epoch
 
 
-def test_epoch_carries_timegps_and_dop(rover_epochs):
+def test_epoch_carries_timegps_dop_status_velned(rover_epochs):
     assert len(rover_epochs) >= 6
+    first_itow = min(rover_epochs)
     for itow, ep in rover_epochs.items():
-        assert set(ep) == {"NAV-PVT", "NAV-DOP", "NAV-TIMEGPS"}, itow
+        assert set(ep) == {"NAV-PVT", "NAV-DOP", "NAV-TIMEGPS", "NAV-STATUS", "NAV-VELNED"}, itow
         pvt, dop, tg = ep["NAV-PVT"], ep["NAV-DOP"], ep["NAV-TIMEGPS"]
         # THEN the DOP is the fix's (pDOP as in NAV-PVT) and internally consistent
         assert dop.pDOP == pytest.approx(pvt.pDOP, abs=0.011)
@@ -182,6 +199,14 @@ def test_epoch_carries_timegps_and_dop(rover_epochs):
         assert tg.towValid and tg.weekValid and tg.leapSValid
         assert (tg.iTOW + tg.fTOW * 1e-6) % 1000 == pytest.approx(0.0, abs=1e-6)
         assert tg.leapS == 9  # GPS - UTC in June 1994 (IERS Bulletin C)
+        # AND NAV-STATUS / NAV-VELNED say what NAV-PVT says (cm/s against mm/s: 0.01 m/s)
+        st, vn = ep["NAV-STATUS"], ep["NAV-VELNED"]
+        assert (st.gpsFix, st.gpsFixOk, st.wknSet, st.towSet) == (3, 1, 1, 1)
+        assert st.msss == itow - first_itow and st.ttff == 0  # a fix from the first epoch
+        for a, b in (("velN", "velN"), ("velE", "velE"), ("velD", "velD"), ("gSpeed", "gSpeed")):
+            assert getattr(vn, a) / 100 == pytest.approx(getattr(pvt, b) / 1000, abs=0.01)
+        assert vn.heading == pytest.approx(pvt.headMot, abs=1e-4)
+        assert vn.speed**2 == pytest.approx(vn.gSpeed**2 + vn.velD**2, rel=1e-3)
 
 
 def test_hmsl_is_ellipsoid_height_minus_egm96(rover_epochs, geoid):

@@ -51,9 +51,9 @@ def test_cfg_msg_set_and_poll_change_the_output():
 
 def test_cfg_msg_nak_for_a_message_not_emitted():
     p = port()
-    a, b = answers(p, UBXMessage("CFG", "CFG-MSG", SET, msgClass=1, msgID=0x12, rateUART1=1),
+    a, b = answers(p, UBXMessage("CFG", "CFG-MSG", SET, msgClass=1, msgID=0x06, rateUART1=1),
                    UBXMessage("CFG", "CFG-MSG", SET, msgClass=0xF0, msgID=0x00, rateUART1=0))
-    # NAV-VELNED on: not emitted -> NAK; NMEA GGA off: nothing to stop -> ACK
+    # NAV-SOL on: not emitted -> NAK; NMEA GGA off: nothing to stop -> ACK
     assert ack(a) == ("ACK-NAK", 6, 1) and ack(b) == ("ACK-ACK", 6, 1)
 
 
