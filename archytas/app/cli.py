@@ -2,12 +2,15 @@
 
     archytas run SCENARIO [--out DIR] [--seed N] [--duration S] [--profile P] [--estimator E]
         [--mode M]
-    archytas up SCENARIO                  realtime bench for a ground station, until Ctrl-C
+    archytas up SCENARIO [--no-gnss-bridge] [--gnss-listen HOST]
+                                          realtime bench for a ground station, until Ctrl-C
     archytas report RUNFOLDER             re-evaluate a run folder
-    archytas replay RUNFOLDER --estimator E
+    archytas replay RUNFOLDER --estimator E [--out DIR] [--set FIELD=VALUE] [--tag TAG]
     archytas campaign SCENARIO --runs N
     archytas fault ...                    runtime fault command on Zenoh
     archytas scenarios                    list scenarios
+
+Unknown and abbreviated flags are refused (exit 2) with the subcommand's valid flags listed.
 """
 
 from __future__ import annotations
