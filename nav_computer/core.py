@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from archytas.contracts.rtcm3 import GpsEphemerisMsg, RtcmObservations, StationPosition
+from archytas.contracts.rtcm3 import RtcmObservations
 from archytas.contracts.ubx import IonoUtc, NavPvt, RawxEpoch
 from archytas.frames import geodetic_to_ecef, local_gravity_mps2
 from archytas.scenario import Scenario
@@ -53,6 +53,7 @@ from nav_computer.drivers.ubx import UbxDriver
 from nav_computer.estimators import EstimatorConfig, HatchBank, make_estimator
 from nav_computer.estimators.checks import StuckDetector, chi2_threshold
 from nav_computer.estimators.checks.imu import ImuChecks
+from nav_computer.fault_commands import FaultCommandBridge
 from nav_computer.horizon import FusionHorizon, OutputPredictor
 from nav_computer.integrity import (
     IntegrityAlarm,
@@ -95,7 +96,6 @@ class NavComputer:
         # to the CSVs of the run and warm-starts from the wires alone: its state is not the
         # killed one's, so the run is not reproducible by a replay of the wires
         self.restart = int(restart)
-        self.fault_sink = fault_sink  # callable(bytes): a fault command for keys.FAULT_CMD
         self.name = estimator_name
         self.tag = tag or estimator_name  # names the outputs: nav_<tag>.csv, innovations_<tag>.csv
         self.start_gps_s = scenario.time.start_gps.seconds
@@ -175,7 +175,8 @@ class NavComputer:
         # node sets it): rover / base items inside the fault dropped by measurement time, counted
         self.partition: Any = None
         self.partition_dropped: Counter[str] = Counter()
-        self.fault_commands: Counter[str] = Counter()
+        self.faults = FaultCommandBridge(fault_sink, self.log)
+        self.fault_commands = self.faults.counts
         self._stuck_det = StuckDetector()  # frozen GNSS data (checks.StuckDetector)
 
     @property
@@ -232,19 +233,11 @@ class NavComputer:
             self._late_base(t_s, msg)
 
     def _late_base(self, t_s: float, msg) -> None:
-        """A base item behind the fusion horizon (delayed corrections): the corrections are a
-        table the rover epochs look up, not estimator state, so a late one is still used -- at
-        once, if newer than the table's (its age then shows the delay); counted as late."""
+        """A base item behind the fusion horizon (delayed corrections): still used
+        (``DgpsCorrector.on_base_message``), counted as late."""
         self.fusion["base_items_late_applied"] += 1
-        if isinstance(msg, RtcmObservations):
-            cur = self.dgps.corrections
-            if cur is None or t_s > cur.t_s:
-                self.dgps.on_base_obs(msg, t_s)
-                self.fusion["base_epochs"] += 1
-        elif isinstance(msg, StationPosition):
-            self.dgps.on_station(msg)
-        elif isinstance(msg, GpsEphemerisMsg):
-            self.dgps.on_ephemeris(msg)
+        if self.dgps.on_base_message(msg, t_s, late=True):
+            self.fusion["base_epochs"] += 1
 
     def set_sources_through(self, gps_s: float) -> None:
         """Lockstep: every GNSS source has published everything up to ``gps_s`` (horizon rule 6);
@@ -289,13 +282,8 @@ class NavComputer:
             self._predict(item.payload)
         elif item.wire == "base":
             t_meas, m = item.payload
-            if isinstance(m, RtcmObservations):
-                self.dgps.on_base_obs(m, t_meas)
+            if self.dgps.on_base_message(m, t_meas):
                 self.fusion["base_epochs"] += 1
-            elif isinstance(m, StationPosition):
-                self.dgps.on_station(m)
-            elif isinstance(m, GpsEphemerisMsg):
-                self.dgps.on_ephemeris(m)
         else:
             m = item.payload
             if isinstance(m, RawxEpoch):
@@ -433,28 +421,9 @@ class NavComputer:
 
     # ------------------------------------------------------------------ fault injection
     def _on_command(self, m) -> int:
-        """COMMAND_LONG / COMMAND_INT from a GCS (already authenticated by MavlinkOut): only
-        MAV_CMD_INJECT_FAILURE is handled; mapped by ``contracts.faults.mavlink_to_command`` and,
-        if ACCEPTED, forwarded on ``keys.FAULT_CMD``."""
-        from pymavlink.dialects.v20 import common as mav2
-
-        from archytas.contracts.faults import encode_command, mavlink_to_command
-
-        if m.command != mav2.MAV_CMD_INJECT_FAILURE:
-            self.fault_commands["unsupported_command"] += 1
-            return mav2.MAV_RESULT_UNSUPPORTED
+        """A ground station's COMMAND_* (``fault_commands.FaultCommandBridge``)."""
         t = self._clock_gps_s if self._clock_gps_s is not None else self.start_gps_s
-        now = round(t - self.start_gps_s, 6)
-        req = mavlink_to_command(m.param1, m.param2, m.param3, start_s=now)
-        self.fault_commands[f"result_{req.result}"] += 1
-        if req.result == mav2.MAV_RESULT_ACCEPTED and req.command is not None:
-            if self.fault_sink is None:
-                self.fault_commands["no_fault_link"] += 1
-                return mav2.MAV_RESULT_TEMPORARILY_REJECTED
-            self.fault_sink(encode_command(req.command))
-            self.log.emit(t, "fault_injected", f"fault injected: {req.reason}"[:50],
-                          SEVERITY_WARNING)
-        return req.result
+        return self.faults.on_command(m, t)
 
     # ------------------------------------------------------------------ modes and integrity
     def _update_mode(self, sol: NavSolution) -> None:

@@ -358,6 +358,23 @@ class DgpsCorrector:
         iono, tropo = self.atmosphere(t_s, float(lat), float(lon), float(alt), az, el, iono)
         return np.asarray(iono) + np.asarray(tropo), el
 
+    def on_base_message(self, msg, t_s: float, late: bool = False) -> bool:
+        """One reference-station message measured at ``t_s``; True when it was an observation
+        epoch that updated the corrections.  ``late``: it arrived behind the fusion horizon --
+        the corrections are a table the rover epochs look up, not estimator state, so a late one
+        is still used, at once, if newer than the table's (its age then shows the delay)."""
+        if isinstance(msg, RtcmObservations):
+            cur = self.corrections
+            if late and cur is not None and t_s <= cur.t_s:
+                return False
+            self.on_base_obs(msg, t_s)
+            return True
+        if isinstance(msg, StationPosition):
+            self.on_station(msg)
+        elif isinstance(msg, GpsEphemerisMsg):
+            self.on_ephemeris(msg)
+        return False
+
     def on_base_obs(self, msg: RtcmObservations, t_s: float) -> BaseCorrections | None:
         self.stats.base_epochs += 1
         if self.base_pos_ecef_m is None:
