@@ -241,16 +241,15 @@ class EkfEstimator:
         (|dv| / (g T))^2 and gyro bias (tilt / T)^2, the last two capped (INS_INFLATE_*)."""
         t = max(interval_s, 0.2)
         a = float(np.linalg.norm(dv_mps))
-        p = self.p
-        for k in range(3):
-            p[3 + k, 3 + k] += a * a
-            p[k, k] += (a * t) ** 2
-            p[9 + k, 9 + k] += min(a / t, INS_INFLATE_ACCEL_MPS2) ** 2
         tilt = min(a / (9.81 * t), INS_INFLATE_TILT_RAD)
-        for k in (6, 7):
-            p[k, k] += tilt * tilt
-        for k in range(3):
-            p[12 + k, 12 + k] += min(tilt / t, INS_INFLATE_GYRO_RADPS) ** 2
+        add = ((V_, 3, a * a), (P_, 3, (a * t) ** 2),
+               (BA, 3, min(a / t, INS_INFLATE_ACCEL_MPS2) ** 2),
+               (TH, 2, tilt * tilt),  # roll and pitch: the tilt gravity acts through
+               (BG, 3, min(tilt / t, INS_INFLATE_GYRO_RADPS) ** 2))
+        p = self.p
+        for block, n, var in add:
+            for i in range(block.start, block.start + n):
+                p[i, i] += var
 
     def _reset_clock(self, jump_m: float, fix_var_m2: float) -> None:
         """A receiver clock jump: the clock state moves by the snapshot fix's clock part, its
