@@ -58,16 +58,102 @@ NAV_IDS: dict[str, str] = {
     "standalone_sigma_m": "NAV_SA_SIG_M",
     "dgps_sigma_m": "NAV_DGPS_SIG_M",
 }
-# (lo, hi) accepted by PARAM_SET, per NavParams field
-NAV_RANGES: dict[str, tuple[float, float]] = {
-    "horizon_delay_s": (0.0, 2.0),
-    "dgps_max_age_s": (1.0, 600.0),
-    "output_rate_hz": (1.0, 400.0),
-    "base_latency_s": (0.0, 10.0),
-    "use_dgps": (0.0, 1.0),
-    "elev_mask_deg": (0.0, 60.0),
-    "standalone_sigma_m": (0.0, 1000.0),
-    "dgps_sigma_m": (0.0, 1000.0),
+@dataclass(frozen=True)
+class ParamRange:
+    """The closed interval PARAM_SET accepts for one parameter, and why its bounds are there."""
+
+    lo: float
+    hi: float
+    why: str
+
+
+# per NavParams field
+NAV_RANGES: dict[str, ParamRange] = {
+    "horizon_delay_s": ParamRange(0.0, 2.0, "fusion horizon; beyond 2 s the IMU ring buffer "
+                                  "(and the output predictor) reach back further than it holds"),
+    "dgps_max_age_s": ParamRange(1.0, 600.0, "below one 1 Hz correction interval every "
+                                 "correction is stale; RTCM 3 corrections older than 10 min are "
+                                 "meaningless (USCG DGPS: 10-30 s)"),
+    "output_rate_hz": ParamRange(1.0, 400.0, "MAVLink position at least 1 Hz; above the "
+                                 "fastest IMU grade's 400 Hz there is nothing new to send"),
+    "base_latency_s": ParamRange(0.0, 10.0, "a negative latency would use corrections before "
+                                 "they exist; 10 s is half the default DGPS age limit"),
+    "use_dgps": ParamRange(0.0, 1.0, "boolean"),
+    "elev_mask_deg": ParamRange(0.0, 60.0, "above 60 deg too few satellites remain for a fix"),
+    "standalone_sigma_m": ParamRange(0.0, 1000.0, "an added 1-sigma, >= 0; 1 km exceeds any "
+                                     "standalone error but a spoofer's"),
+    "dgps_sigma_m": ParamRange(0.0, 1000.0, "an added 1-sigma, >= 0"),
+}
+
+# per EstimatorConfig scalar field.  Sigmas, noise densities and windows that a computation
+# divides by, takes the inverse of, or turns into an information matrix have a positive lower
+# bound (0 would divide by zero or make a covariance singular); upper bounds lie far beyond any
+# sensor the bench models, so they only refuse typing errors.
+EST_RANGES: dict[str, ParamRange] = {
+    "gate_sigma": ParamRange(0.01, 100.0, "test ratio nu^2 / (gate^2 S): 0 divides by zero; "
+                             "100 sigma is no gate at all"),
+    "use_accelerometers": ParamRange(0.0, 1.0, "boolean"),
+    "use_carrier_smoothing": ParamRange(0.0, 1.0, "boolean"),
+    "hatch_window": ParamRange(1.0, 10000.0, "Hatch filter length M (epochs) divides the "
+                               "update: 0 divides by zero; 1 = raw pseudoranges"),
+    "pr_sigma_floor_m": ParamRange(0.01, 100.0, "a pseudorange 1-sigma floor: 0 gives an "
+                                   "infinite weight"),
+    "min_sats": ParamRange(4.0, 32.0, "a fix solves position + clock (4 unknowns); 32 GPS PRNs"),
+    "clock_s1_s": ParamRange(0.0, 1e-12, "clock process-noise density (seed eq. 2.30: 4e-19); "
+                             "1e-12 is a clock worse than any crystal"),
+    "clock_s2_per_s": ParamRange(0.0, 1e-12, "clock-drift process-noise density (seed eq. "
+                                 "2.30: 1.58e-18)"),
+    "coast_after_s": ParamRange(0.1, 60.0, "at least one 10 Hz epoch interval; 60 s of "
+                                "unaided INS is no longer 'coasting'"),
+    "raim_enabled": ParamRange(0.0, 1.0, "boolean"),
+    "raim_min_sats": ParamRange(5.0, 32.0, "residual detection needs n >= 5 (exclusion 6)"),
+    "raim_p_false_alarm": ParamRange(1e-12, 0.5, "a probability in (0, 1): 0 makes the "
+                                     "chi-square threshold infinite"),
+    "exclusion_hold_s": ParamRange(0.0, 3600.0, "hold time >= 0; an hour is a whole pass"),
+    "consistency_window": ParamRange(1.0, 1000.0, "epochs averaged: at least one"),
+    "raim_max_exclusions": ParamRange(0.0, 8.0, "0 = detection only; more than 8 of ~12 in "
+                                      "view leaves nothing to check against"),
+    "clock_jump_min_m": ParamRange(0.0, 1e5, "below a 1 ms clock jump (300 km) so that one is "
+                                   "still detected"),
+    "gnss_reset_after_s": ParamRange(0.1, 600.0, "at least one 10 Hz epoch interval"),
+    "trend_window": ParamRange(2.0, 100.0, "a trend needs two epochs (one is the one-epoch "
+                               "test)"),
+    "flag_hold_s": ParamRange(0.0, 60.0, "hold time >= 0"),
+    "use_doppler": ParamRange(0.0, 1.0, "boolean"),
+    "doppler_sigma_mps": ParamRange(1e-3, 10.0, "a range-rate 1-sigma: 0 gives an infinite "
+                                    "weight"),
+    "ins_error_hold_s": ParamRange(0.0, 600.0, "hold time >= 0"),
+    "accel_noise_mps2_rthz": ParamRange(1e-7, 1.0, "velocity random walk: 0 makes the process "
+                                        "noise singular"),
+    "gyro_noise_radps_rthz": ParamRange(1e-9, 0.1, "angle random walk: 0 makes the process "
+                                        "noise singular"),
+    "accel_bias_sigma_mps2": ParamRange(1e-7, 10.0, "initial 1-sigma: 0 freezes the bias state"),
+    "gyro_bias_sigma_radps": ParamRange(1e-10, 0.1, "initial 1-sigma: 0 freezes the bias state"),
+    "accel_bias_rw_mps2_rths": ParamRange(0.0, 0.1, "bias random walk >= 0 (0: a constant "
+                                          "bias)"),
+    "gyro_bias_rw_radps_rths": ParamRange(0.0, 0.01, "bias random walk >= 0 (0: a constant "
+                                          "bias)"),
+    "ekf_cov_period_s": ParamRange(0.001, 0.1, "covariance step: at least one 1 kHz sample; "
+                                   "above 0.1 s the mean specific force smears manoeuvres"),
+    "init_pos_sigma_m": ParamRange(0.01, 1e5, "initial 1-sigma > 0 (a covariance)"),
+    "init_vel_sigma_mps": ParamRange(0.01, 1000.0, "initial 1-sigma > 0 (a covariance)"),
+    "init_tilt_sigma_rad": ParamRange(1e-4, 3.2, "initial 1-sigma > 0, at most pi"),
+    "init_yaw_sigma_rad": ParamRange(1e-4, 3.2, "initial 1-sigma > 0, at most pi"),
+    "init_clock_sigma_m": ParamRange(0.01, 1e6, "initial 1-sigma > 0 (a 1 ms clock is 300 km)"),
+    "init_clock_drift_sigma_mps": ParamRange(1e-3, 1e4, "initial 1-sigma > 0 (a covariance)"),
+    "comp_rw_accel_bias": ParamRange(1e-6, 1e3, "eq. 4.7 weight: 0 makes the design's Riccati "
+                                     "equation singular"),
+    "comp_max_sats": ParamRange(4.0, 12.0, "position + clock need 4; the design is sized for "
+                                "the seed's 6"),
+    "comp_rv_default": ParamRange(1e-3, 1e3, "eq. 4.9 entry: 0 gives an infinite gain"),
+    "comp_redesign_angle_rad": ParamRange(1e-3, 1.0, "re-linearisation angle > 0 (0 redesigns "
+                                          "every epoch)"),
+    "comp_accel_error_psd_m2ps3": ParamRange(1e-8, 10.0, "reported covariance PSD > 0"),
+    "comp_accel_bias_rw_m2ps5": ParamRange(0.0, 1.0, "reported covariance PSD >= 0"),
+    "comp_zoh_max_radius": ParamRange(0.0, 0.999, "spectral radius of the sampled loop: 1 or "
+                                      "more accepts an unstable design"),
+    "ins_crossover_radps": ParamRange(1e-3, 10.0, "inclinometer / gyro crossover > 0 (0: "
+                                      "inclinometers never used)"),
 }
 
 
@@ -90,6 +176,7 @@ class ParamSpec:
     owner: str  # "nav" | "est"
     field: str
     kind: type  # float | int | bool
+    range: ParamRange
 
     @property
     def mav_type(self) -> int:
@@ -121,14 +208,15 @@ class ParamStore:
         for f in fields(NavParams):
             pid = NAV_IDS[f.name]
             taken.add(pid)
-            specs.append(ParamSpec(pid, "nav", f.name, _scalar_kind(getattr(nav, f.name)) or float))
+            nav_kind = _scalar_kind(getattr(nav, f.name)) or float
+            specs.append(ParamSpec(pid, "nav", f.name, nav_kind, _range_of(NAV_RANGES, f.name)))
         for f in fields(EstimatorConfig):
             kind = _scalar_kind(getattr(est, f.name))
             if kind is None:
-                continue  # tuples / None: not a MAVLink scalar
+                continue  # tuples / None / text: not a MAVLink scalar
             pid = mavlink_id(f.name, taken)
             taken.add(pid)
-            specs.append(ParamSpec(pid, "est", f.name, kind))
+            specs.append(ParamSpec(pid, "est", f.name, kind, _range_of(EST_RANGES, f.name)))
         self.specs: tuple[ParamSpec, ...] = tuple(specs)
         self._by_id = {s.param_id: s for s in specs}
         self.changes: list[tuple[str, float]] = []
@@ -154,24 +242,39 @@ class ParamStore:
         return float(v)
 
     def set(self, param_id: str, value: float) -> float:
-        """Validate and apply; returns the value now in force.  Raises ValueError if refused."""
+        """Validate and apply; returns the value now in force.  Raises ValueError, saying why,
+        if refused (the value in force is then unchanged): not finite, not an integer for an
+        integer parameter, not 0/1 for a boolean, outside the parameter's range."""
         s = self.spec(param_id)
+        value = float(value)
         if not math.isfinite(value):
-            raise ValueError(f"{param_id}: value {value!r} is not finite")
+            raise ValueError(f"{param_id}={value!r} is not finite")
+        r = s.range
+        if not r.lo <= value <= r.hi:
+            raise ValueError(f"{param_id}={value:g} not in [{r.lo:g}, {r.hi:g}]: {r.why}")
+        new: Any
         if s.kind is bool:
-            new: Any = bool(round(value))
+            if value not in (0.0, 1.0):
+                raise ValueError(f"{param_id}={value:g} must be 0 or 1")
+            new = value == 1.0
         elif s.kind is int:
+            if value != round(value):
+                raise ValueError(f"{param_id}={value:g} must be an integer")
             new = int(round(value))
         else:
-            new = float(value)
+            new = value
         if s.owner == "nav":
-            lo, hi = NAV_RANGES[s.field]
-            if not lo <= float(new) <= hi:
-                raise ValueError(f"{param_id} = {value} out of range [{lo}, {hi}]")
             self.nav = replace(self.nav, **{s.field: new})
         else:
-            if s.kind in (int, float) and float(new) < 0:
-                raise ValueError(f"{param_id} = {value} must be >= 0")
             self.est = replace(self.est, **{s.field: new})
         self.changes.append((param_id, float(new)))
         return float(new)
+
+
+def _range_of(table: dict[str, ParamRange], field_name: str) -> ParamRange:
+    """Every parameter has a range: a field added without one is a programming error."""
+    try:
+        return table[field_name]
+    except KeyError:
+        raise KeyError(f"parameter field {field_name!r} has no range in nav_computer/params.py"
+                       ) from None
