@@ -1,17 +1,24 @@
 """The live web page: a stdlib HTTP server on 127.0.0.1 in a thread.
 
 Routes: ``/`` the page (``static/dashboard.html``, vanilla JS + canvas, nothing fetched from the
-internet), ``/state.json`` the current ``LiveState.snapshot()`` (the page polls it every 100 ms,
-10 Hz), ``/healthz``.  Binding anything but loopback is refused.
+internet), ``/state.json`` the current ``LiveState.snapshot()`` as strict JSON (``state_json``:
+the page's ``JSON.parse`` refuses NaN and Infinity, so non-finite numbers are null; the page polls
+it every 100 ms, 10 Hz), ``/healthz``.  Binding anything but loopback is refused.
 """
 
 from __future__ import annotations
 
-import json
 import threading
 from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
+
+from archytas.runio import dumps_strict
+
+
+def state_json(snapshot: dict) -> bytes:
+    """The body of ``/state.json``: RFC 8259 JSON, non-finite numbers as null."""
+    return dumps_strict(snapshot).encode()
 
 
 def page_html() -> bytes:
@@ -41,7 +48,7 @@ class DashboardServer:
                 if path in ("/", "/index.html"):
                     self._send(200, page, "text/html; charset=utf-8")
                 elif path == "/state.json":
-                    body = json.dumps(snapshot(), default=float).encode()
+                    body = state_json(snapshot())
                     self._send(200, body, "application/json")
                 elif path == "/healthz":
                     self._send(200, b"ok", "text/plain")

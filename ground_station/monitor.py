@@ -16,6 +16,7 @@ in the report as ``signing.refused`` (``unsigned:<MSG>`` / ``bad_signature:<MSG>
 from __future__ import annotations
 
 import json
+import math
 import os
 import struct
 import sys
@@ -118,6 +119,7 @@ class Monitor:
         self.heartbeat_period_s = 1.0 / heartbeat_hz
         self.heartbeats_sent = 0
         self._last_hb = 0.0
+        self.handler_errors: dict[str, int] = {}  # "<stage>:<exception>" -> failures
 
     def send_heartbeat(self) -> None:
         m = self._mu.mavlink
@@ -157,15 +159,35 @@ class Monitor:
         return n
 
     def _handle(self, msg) -> None:
-        if msg.get_type() == "BAD_DATA":
+        """One received message: link accounting, tlog, live picture.  Never raises: a failure
+        is counted by stage (``handler_errors`` in the report) and printed once per kind."""
+        try:
+            mtype = msg.get_type()
+            if mtype == "BAD_DATA":
+                return
+            if mtype == "COMMAND_ACK":
+                self.acks.append((int(msg.command), int(msg.result)))
+            now = time.monotonic()
+            self.link.on_message(msg, now)
+        except Exception as exc:  # noqa: BLE001 -- one message never stops the monitor
+            self._failed("link", exc)
             return
-        if msg.get_type() == "COMMAND_ACK":
-            self.acks.append((int(msg.command), int(msg.result)))
-        now = time.monotonic()
-        self.link.on_message(msg, now)
         if self.tlog is not None:
-            self.tlog.write(bytes(msg.get_msgbuf()))
+            try:
+                self.tlog.write(bytes(msg.get_msgbuf()))
+            except OSError as exc:  # a full disk: reported, the monitor goes on
+                self._failed("tlog", exc)
         self.state.on_mavlink(msg, now)
+
+    def _failed(self, stage: str, exc: Exception) -> None:
+        from archytas.runio import describe_os_error
+
+        key = f"{stage}:{type(exc).__name__}"
+        self.handler_errors[key] = self.handler_errors.get(key, 0) + 1
+        if self.handler_errors[key] == 1:
+            why = describe_os_error(exc) if isinstance(exc, OSError) else str(exc)
+            print(f"ground_station: {stage} failed ({type(exc).__name__}: {why}); counted in "
+                  "the report, further ones silently", file=sys.stderr)
 
     def run(self, stop: threading.Event, on_tick=None) -> None:
         while not stop.is_set():
@@ -190,6 +212,8 @@ class Monitor:
             "commands_sent": self.commands_sent,
             "command_acks": [{"command": c, "result": r} for c, r in self.acks],
             "signing": self.signing_report(),
+            "handler_errors": {**self.handler_errors, **self.state.health()["handler_errors"]},
+            "values_rejected": self.state.health()["rejected"],
         }
 
     def signing_report(self) -> dict:
@@ -214,16 +238,25 @@ def _subscribe_bench(session, state: LiveState, done: threading.Event):
             s = decode_truth(sample.payload.to_bytes())
         except TruthDecodeError:
             return
-        state.on_truth(s.gps_week * 604800.0 + s.gps_tow_s, s.pos_ecef_m)
+        try:
+            state.on_truth(s.gps_week * 604800.0 + s.gps_tow_s, s.pos_ecef_m)
+        except Exception as exc:  # noqa: BLE001 -- one sample never stops the monitor
+            state.note_failure("truth", exc)
 
     def on_log(sample) -> None:
         try:
             d = json.loads(sample.payload.to_bytes())
         except ValueError:
             return
-        node = str(sample.key_expr).rsplit("/", 1)[-1]
-        state.on_event(node, int(d.get("severity", 6)), str(d.get("text", d)),
-                       float(d.get("t_s", time.monotonic())))
+        try:
+            node = str(sample.key_expr).rsplit("/", 1)[-1]
+            if not isinstance(d, dict):
+                d = {"text": d}
+            t_s = float(d.get("t_s", time.monotonic()))
+            state.on_event(node, int(d.get("severity", 6)), str(d.get("text", d)),
+                           t_s if math.isfinite(t_s) else time.monotonic())
+        except Exception as exc:  # noqa: BLE001 -- one event never stops the monitor
+            state.note_failure("log", exc)
 
     return [session.declare_subscriber(keys.TRUTH, on_truth),
             session.declare_subscriber(keys.CLOCK_DONE, lambda s: done.set()),

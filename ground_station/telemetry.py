@@ -17,6 +17,12 @@ What each field is read from (the nav computer's MAVLink set, DESIGN.md section 
 - events: STATUSTEXT (and the bench's ``archytas/log/*`` events when subscribed).
 Time: nav time = time_boot_ms + offset learned from SYSTEM_TIME (UNIX -> GPS); until one
 arrives, errors against truth use the latest truth sample ("approximate").
+
+Any message can carry any value (a float field NaN or inf, a UNIX time of 2^63 us): every
+handler is guarded.  A value the picture cannot hold (a satellite count that is not a finite
+integer, a UNIX time outside ``UNIX_USEC_RANGE``) is dropped and counted in ``rejected`` by
+``<MSG>:<field>``; an exception in a handler is counted in ``handler_errors`` by
+``<MSG>:<exception>`` and printed once per kind.  Neither ever stops the monitor.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from __future__ import annotations
 import bisect
 import datetime as _dt
 import math
+import sys
 import threading
 from collections import Counter, deque
 
@@ -40,6 +47,33 @@ ESTIMATOR_FLAG_NAMES = {
 GPS_FIX_NAMES = {0: "no gps", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float",
                  6: "RTK fixed", 7: "static", 8: "PPP"}
 HISTORY = 3000  # points kept per series for the page
+# SYSTEM_TIME.time_unix_usec accepted: from the GPS epoch (1980-01-06) to 2100-01-01; outside
+# it the offset to GPS time would be meaningless (and datetime cannot hold 2^63 us)
+UNIX_USEC_RANGE = (315_964_800 * 10**6, 4_102_444_800 * 10**6)
+SATS_MAX = 255  # a satellite count (NAMED_VALUE SATS_USED / SATS_EXCL): 0..255
+
+
+class Rejected(ValueError):
+    """A field value the live picture cannot hold; counted, never fatal."""
+
+    def __init__(self, field: str, value) -> None:
+        super().__init__(f"{field} = {value!r}")
+        self.field = field
+
+
+def _count(value, field: str) -> int:
+    """A satellite count from a NAMED_VALUE_INT/FLOAT: a finite integer in 0..SATS_MAX."""
+    v = float(value)
+    if not math.isfinite(v) or v != round(v) or not 0 <= v <= SATS_MAX:
+        raise Rejected(field, value)
+    return int(v)
+
+
+def _finite_or_reject(value, field: str) -> float:
+    v = float(value)
+    if math.isnan(v):
+        raise Rejected(field, value)
+    return v
 
 
 def unix_to_gps_s(unix_s: float) -> float:
@@ -82,6 +116,8 @@ class LiveState:
         self.link: dict = {}
         self.t0_gps_s: float | None = geo.start_gps_s if geo is not None else None
         self.updates = 0
+        self.rejected: Counter = Counter()  # "<MSG>:<field>" -> values dropped
+        self.handler_errors: Counter = Counter()  # "<MSG>:<exception type>" -> handler failures
 
     # ---------------------------------------------------------------- truth (ground station only)
 
@@ -120,21 +156,54 @@ class LiveState:
                                 "text": text})
 
     def on_mavlink(self, msg, now_s: float) -> None:
-        t = msg.get_type()
+        """Fold one message in; never raises (see the module doc)."""
+        try:
+            t = str(msg.get_type())
+        except Exception as exc:  # noqa: BLE001 -- a message object that cannot say its type
+            self._handler_failed("?", exc)
+            return
         if t == "BAD_DATA":
             return
         with self._lock:
             self.counts[t] += 1
             self.updates += 1
-            getattr(self, f"_m_{t.lower()}", lambda m, n: None)(msg, now_s)
+            handler = getattr(self, f"_m_{t.lower()}", None)
+            if handler is None:
+                return
+            try:
+                handler(msg, now_s)
+            except Rejected as exc:
+                self.rejected[f"{t}:{exc.field}"] += 1
+            except Exception as exc:  # noqa: BLE001 -- one message never stops the monitor
+                self._handler_failed(t, exc)
+
+    def _handler_failed(self, msg_type: str, exc: Exception) -> None:
+        key = f"{msg_type}:{type(exc).__name__}"
+        self.handler_errors[key] += 1
+        if self.handler_errors[key] == 1:  # once per kind: a flood must not flood the log
+            print(f"ground_station: {msg_type} not handled ({type(exc).__name__}: {exc}); "
+                  "counted in the report, further ones silently", file=sys.stderr)
+
+    def note_failure(self, source: str, exc: Exception) -> None:
+        """A failure outside the MAVLink handlers (the truth or log subscriber), counted alike."""
+        with self._lock:
+            self._handler_failed(source, exc)
+
+    def health(self) -> dict:
+        """For the report: values dropped and handler failures, by kind."""
+        with self._lock:
+            return {"rejected": dict(self.rejected), "handler_errors": dict(self.handler_errors)}
 
     def _m_heartbeat(self, m, now_s):
         self.heartbeat = {"type": m.type, "autopilot": m.autopilot, "base_mode": m.base_mode,
                           "custom_mode": m.custom_mode, "system_status": m.system_status}
 
     def _m_system_time(self, m, now_s):
-        if m.time_unix_usec > 0:
-            self.boot_to_gps_s = unix_to_gps_s(m.time_unix_usec / 1e6) - m.time_boot_ms / 1e3
+        if m.time_unix_usec == 0:  # MAVLink: 0 = the sender has no UNIX time
+            return
+        if not UNIX_USEC_RANGE[0] <= m.time_unix_usec <= UNIX_USEC_RANGE[1]:
+            raise Rejected("time_unix_usec", m.time_unix_usec)
+        self.boot_to_gps_s = unix_to_gps_s(m.time_unix_usec / 1e6) - m.time_boot_ms / 1e3
 
     def _m_global_position_int(self, m, now_s):
         lat, lon, alt = m.lat / 1e7, m.lon / 1e7, m.alt / 1e3
@@ -201,17 +270,17 @@ class LiveState:
             self.sigma_source = "LOCAL_POSITION_NED_COV"
 
     def _named(self, name: str, value: float) -> None:
-        n = name.upper()
+        n = (name if isinstance(name, str) else bytes(name).decode(errors="replace")).upper()
         if n == "DGPS_AGE":
-            self.dgps_age_s = float(value)
+            self.dgps_age_s = _finite_or_reject(value, n)
         elif n == "SATS_USED":
-            self.sats_used = int(value)
+            self.sats_used = _count(value, n)
         elif n in ("SATS_EXCL", "SATS_EXCLUDED"):
-            self.sats_excluded = int(value)
-        elif n == "HPL":
-            self.hpl_m = float(value)
+            self.sats_excluded = _count(value, n)
+        elif n == "HPL":  # inf = not available (kept; shown as None)
+            self.hpl_m = _finite_or_reject(value, n)
         elif n == "VPL":
-            self.vpl_m = float(value)
+            self.vpl_m = _finite_or_reject(value, n)
 
     def _m_named_value_float(self, m, now_s):
         self._named(m.name, m.value)
