@@ -17,6 +17,13 @@ input).  Every file holds the bytes as they crossed the wire, nothing added:
 - ``can.log``: ``candump -L`` text via python-can's ``CanutilsLogWriter``; timestamp = sample
   time (GPS s).
 
+Writers append (a restarted recorder continues its logs; nothing recorded earlier is lost).  A
+process killed mid-write can leave an incomplete last record (buffered bytes flushed part-way):
+on opening, that torn tail (an incomplete length-prefixed truth record, a UBX or RTCM frame
+whose declared length runs past the end, a candump line without its newline) is moved, bytes
+unchanged, to ``<file>.torn-<k>`` so that the log stays a clean sequence of whole records;
+``torn_tail_bytes`` says how many.
+
 The frame readers split a stream by the protocol's own framing and check each frame's checksum
 (UBX Fletcher-8, RTCM CRC-24Q, through pyubx2/pyrtcm helpers).  Error policy (pyubx2's habit):
 ``errors="raise"`` (default) raises ``WireLogError`` at the first bad frame; ``"skip"`` resyncs
@@ -67,12 +74,87 @@ class ReadStats:
 # ---------------------------------------------------------------- writers
 
 
+def _whole_truth_records(buf: bytes) -> int:
+    """Length of the prefix of ``buf`` made of whole length-prefixed records."""
+    i = 0
+    while i + _LEN.size <= len(buf):
+        (n,) = _LEN.unpack_from(buf, i)
+        if i + _LEN.size + n > len(buf):
+            break
+        i += _LEN.size + n
+    return i
+
+
+def _whole_frames(buf: bytes, sync: bytes, header: int, length, overhead: int, ok) -> int:
+    """Length of ``buf`` without an incomplete final frame.  Walks the stream as the readers do:
+    a complete frame with a good checksum is skipped whole; any other byte (a garbage fault's
+    bytes crossed the wire too) is kept and the walk resyncs one byte on.  A candidate frame
+    whose header or declared length runs past the end is a torn tail only if no complete good
+    frame starts after it."""
+    i, n = 0, len(buf)
+    cut: int | None = None
+    while i < n:
+        j = buf.find(sync, i)
+        if j < 0:
+            break
+        end = j + header + length(buf, j) + overhead if j + header <= n else n + 1
+        if end > n:
+            if cut is None:
+                cut = j
+            i = j + 1
+            continue
+        if ok(buf[j:end]):
+            cut = None  # a good frame after a candidate: that candidate was not a frame start
+            i = end
+        else:
+            i = j + 1
+    if cut is None and len(sync) == 2 and buf[-1:] == sync[:1]:
+        return n - 1  # a final byte that begins a two-byte sync is a torn header
+    return n if cut is None else cut
+
+
+def _ubx_len(buf: bytes, j: int) -> int:
+    return int.from_bytes(buf[j + 4 : j + 6], "little")
+
+
+def _rtcm_len(buf: bytes, j: int) -> int:
+    return ((buf[j + 1] & 0x03) << 8) | buf[j + 2]
+
+
+def _whole_lines(buf: bytes) -> int:
+    return buf.rfind(b"\n") + 1
+
+
+def _cut_torn_tail(path: Path, whole) -> int:
+    """Move an incomplete final record of ``path`` to ``<path>.torn-<k>``; returns its size."""
+    try:
+        buf = path.read_bytes()
+    except FileNotFoundError:
+        return 0
+    keep = whole(buf)
+    if keep >= len(buf):
+        return 0
+    k = 1
+    while (side := path.with_name(f"{path.name}.torn-{k}")).exists():
+        k += 1
+    side.write_bytes(buf[keep:])
+    with open(path, "r+b") as f:
+        f.truncate(keep)
+    return len(buf) - keep
+
+
+def _open_log(path: Path, whole) -> tuple[BinaryIO, int]:
+    torn = _cut_torn_tail(path, whole)
+    return open(path, "ab"), torn
+
+
 class TruthBinWriter:
-    """``truth.bin``: each truth payload as received, prefixed by its length (uint32 LE)."""
+    """``truth.bin``: each truth payload as received, prefixed by its length (uint32 LE).
+    Appends to an existing log (module doc)."""
 
     def __init__(self, path: Path | str):
         self.path = Path(path)
-        self._f: BinaryIO = open(self.path, "wb")
+        self._f, self.torn_tail_bytes = _open_log(self.path, _whole_truth_records)
         self.samples = 0
         self.bytes = 0
 
@@ -96,11 +178,22 @@ class TruthBinWriter:
 
 
 class FrameLogWriter:
-    """``rover.ubx`` / ``base.rtcm3``: frames concatenated byte for byte (the receiver's stream)."""
+    """``rover.ubx`` / ``base.rtcm3``: frames concatenated byte for byte (the receiver's stream).
+    Appends to an existing log; ``protocol`` ("ubx" | "rtcm3", default from the file name) says
+    how a torn final frame is recognised (module doc)."""
 
-    def __init__(self, path: Path | str):
+    def __init__(self, path: Path | str, protocol: str | None = None):
         self.path = Path(path)
-        self._f: BinaryIO = open(self.path, "wb")
+        proto = protocol or ("rtcm3" if self.path.suffix == ".rtcm3" else "ubx")
+        if proto == "ubx":
+            def whole(b: bytes) -> int:
+                return _whole_frames(b, UBX_SYNC, 6, _ubx_len, 2, ubx_frame_ok)
+        elif proto == "rtcm3":
+            def whole(b: bytes) -> int:
+                return _whole_frames(b, bytes([RTCM_PREAMBLE]), 3, _rtcm_len, 3, rtcm_frame_ok)
+        else:
+            raise ValueError(f"frame log protocol {proto!r}: expected 'ubx' or 'rtcm3'")
+        self._f, self.torn_tail_bytes = _open_log(self.path, whole)
         self.frames = 0
         self.bytes = 0
 
@@ -133,7 +226,9 @@ class CanLogWriter:
     def __init__(self, path: Path | str, channel: str = CAN_LOG_CHANNEL):
         self.path = Path(path)
         self.channel = channel
-        self._w = can.io.CanutilsLogWriter(str(self.path), channel=channel)
+        self.torn_tail_bytes = _cut_torn_tail(self.path, _whole_lines)
+        self._start_bytes = self.path.stat().st_size if self.path.exists() else 0
+        self._w = can.io.CanutilsLogWriter(str(self.path), channel=channel, append=True)
         self.frames = 0
 
     def write(self, msg: can.Message) -> None:
@@ -156,8 +251,9 @@ class CanLogWriter:
 
     @property
     def bytes(self) -> int:
+        """Bytes this writer added (the log may hold an earlier process's before them)."""
         self.flush()
-        return self.path.stat().st_size
+        return self.path.stat().st_size - self._start_bytes
 
     def close(self) -> None:
         self._w.stop()
@@ -447,7 +543,8 @@ def iter_can_log(src: Path | str, chunk_bytes: int = CAN_LOG_CHUNK_BYTES) -> Ite
 
 
 def write_frames(path: Path | str, frames: Iterable[bytes]) -> int:
-    """Convenience for tests and tools: write frames to a frame log, return the count."""
+    """Convenience for tests and tools: write frames to a new frame log, return the count."""
+    Path(path).unlink(missing_ok=True)
     with FrameLogWriter(path) as w:
         for f in frames:
             w.write(f)

@@ -66,11 +66,12 @@ def _grow_receive_buffer(conn) -> int:
     return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
 
 class TlogWriter:
-    """``.tlog``: per packet an 8-byte big-endian UNIX time in microseconds then the raw packet."""
+    """``.tlog``: per packet an 8-byte big-endian UNIX time in microseconds then the raw packet.
+    A restarted ground station appends: the packets of the earlier process stay."""
 
     def __init__(self, path: Path | str):
         self.path = Path(path)
-        self._f = open(self.path, "wb")
+        self._f = open(self.path, "ab")
         self.packets = 0
         self.bytes = 0
         self._lock = threading.Lock()

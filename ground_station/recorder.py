@@ -6,11 +6,15 @@ runs ahead of the recording.  UBX and RTCM 3 arrive on Zenoh callbacks; CAN fram
 thread from ``archytas.bus.can_bus.open_can_bus()``.  When the clock says Done and truth up to the
 final time is written, the recorder drains the other wires until they are quiet for
 ``DRAIN_QUIET_S`` (bounded by ``DRAIN_MAX_S``), flushes, closes and writes its report.
+
+A restarted recorder appends to the logs (``archytas.wirelog``).  A write that fails (a full
+disk) stops the recorder at once with exit code 1 and the reason in its report and on stderr,
+so the launcher reports the error instead of waiting on a lockstep stall; SIGTERM and SIGINT stop
+it like the end of the run (report written).
 """
 
 from __future__ import annotations
 
-import signal
 import sys
 import threading
 import time
@@ -22,6 +26,7 @@ from archytas.clock import LockstepClient
 from archytas.contracts import keys
 from archytas.contracts.truth import TruthDecodeError, decode_truth
 from archytas.node import NodeContext, run_node
+from archytas.runio import describe_os_error, on_stop_signals
 
 DRAIN_QUIET_S = 0.5
 DRAIN_MAX_S = 5.0
@@ -43,6 +48,14 @@ class Recorder:
         self.stop = threading.Event()
         self.bus = can_bus
         self.client: LockstepClient | None = None
+        self.write_error: str | None = None  # the first failed write (file and reason)
+
+    def _failed(self, wire: str, exc: OSError) -> None:
+        if self.write_error is None:
+            self.write_error = f"{wire}: {describe_os_error(exc)}"
+            print(f"recorder: ERROR writing {wire} ({self.write_error}); stopping",
+                  file=sys.stderr, flush=True)
+        self.stop.set()
 
     def on_truth(self, sample) -> None:
         payload = sample.payload.to_bytes()
@@ -52,7 +65,11 @@ class Recorder:
             self.bad_truth += 1
             t = None
         with self._locks["truth"]:
-            self.truth.write(payload)
+            try:
+                self.truth.write(payload)
+            except OSError as exc:  # not acked: what was not recorded must not be passed
+                self._failed(wirelog.TRUTH_BIN, exc)
+                return
             if t is not None:
                 self.last_truth_t_s = max(self.last_truth_t_s, t)
         self.last_activity = time.monotonic()
@@ -61,12 +78,18 @@ class Recorder:
 
     def on_ubx(self, sample) -> None:
         with self._locks["ubx"]:
-            self.ubx.write(sample.payload.to_bytes())
+            try:
+                self.ubx.write(sample.payload.to_bytes())
+            except OSError as exc:
+                self._failed(wirelog.ROVER_UBX, exc)
         self.last_activity = time.monotonic()
 
     def on_rtcm(self, sample) -> None:
         with self._locks["rtcm"]:
-            self.rtcm.write(sample.payload.to_bytes())
+            try:
+                self.rtcm.write(sample.payload.to_bytes())
+            except OSError as exc:
+                self._failed(wirelog.BASE_RTCM3, exc)
         self.last_activity = time.monotonic()
 
     def can_loop(self) -> None:
@@ -75,7 +98,10 @@ class Recorder:
             if msg is None:
                 continue
             with self._locks["can"]:
-                self.can.write(msg)
+                try:
+                    self.can.write(msg)
+                except OSError as exc:
+                    self._failed(wirelog.CAN_LOG, exc)
             if self._last_can_ts is not None:
                 self.can_max_gap_s = max(self.can_max_gap_s, msg.timestamp - self._last_can_ts)
             self._last_can_ts = msg.timestamp
@@ -85,22 +111,33 @@ class Recorder:
         for k, w in (("truth", self.truth), ("ubx", self.ubx), ("rtcm", self.rtcm),
                      ("can", self.can)):
             with self._locks[k]:
-                w.flush()
+                try:
+                    w.flush()
+                except OSError as exc:
+                    self._failed(getattr(w, "path", k).name, exc)
         rep = {
             "wires": {
                 "truth": {"file": wirelog.TRUTH_BIN, "samples": self.truth.samples,
                           "bytes": self.truth.bytes, "undecodable": self.bad_truth,
-                          "last_t_s": self.last_truth_t_s},
+                          "last_t_s": self.last_truth_t_s,
+                          "torn_tail_bytes": self.truth.torn_tail_bytes},
                 "rover_ubx": {"file": wirelog.ROVER_UBX, "frames": self.ubx.frames,
-                              "bytes": self.ubx.bytes},
+                              "bytes": self.ubx.bytes, "torn_tail_bytes": self.ubx.torn_tail_bytes},
                 "base_rtcm3": {"file": wirelog.BASE_RTCM3, "frames": self.rtcm.frames,
-                               "bytes": self.rtcm.bytes},
+                               "bytes": self.rtcm.bytes,
+                               "torn_tail_bytes": self.rtcm.torn_tail_bytes},
                 "can": {"file": wirelog.CAN_LOG, "frames": self.can.frames, "bytes": self.can.bytes,
-                        "max_timestamp_gap_s": self.can_max_gap_s},
+                        "max_timestamp_gap_s": self.can_max_gap_s,
+                        "torn_tail_bytes": self.can.torn_tail_bytes},
             }
         }
         for w in (self.truth, self.ubx, self.rtcm, self.can):
-            w.close()
+            try:
+                w.close()
+            except OSError as exc:
+                self._failed(w.path.name, exc)
+        if self.write_error is not None:
+            rep["write_error"] = self.write_error
         return rep
 
 
@@ -108,7 +145,7 @@ def main(ctx: NodeContext) -> int:
     bus = open_can_bus()
     rec = Recorder(ctx, bus)
     session = open_client(ctx.zenoh_endpoint)
-    signal.signal(signal.SIGTERM, lambda *_: rec.stop.set())
+    on_stop_signals(rec.stop)
     subs = [session.declare_subscriber(keys.TRUTH, rec.on_truth),
             session.declare_subscriber(keys.ROVER_UBX, rec.on_ubx),
             session.declare_subscriber(keys.BASE_RTCM3, rec.on_rtcm)]
@@ -146,7 +183,7 @@ def main(ctx: NodeContext) -> int:
         w = rep["wires"]
         print(f"recorder: truth {w['truth']['samples']}, ubx {w['rover_ubx']['frames']}, "
               f"rtcm {w['base_rtcm3']['frames']}, can {w['can']['frames']} frames", file=sys.stderr)
-    return 0
+    return 1 if rec.write_error is not None else 0
 
 
 if __name__ == "__main__":
