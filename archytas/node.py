@@ -10,7 +10,6 @@ what flags leave out (``ARCHYTAS_SCENARIO``, ``ARCHYTAS_RUN_DIR``, ``ARCHYTAS_ZE
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from dataclasses import dataclass
@@ -18,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from archytas.bus.zenoh_bus import endpoint_from_env
+from archytas.runio import write_json_atomic
 from archytas.scenario import ConfigError, Scenario, apply_overrides, load_scenario
 
 
@@ -33,12 +33,10 @@ class NodeContext:
         return self.run_dir / "reports" / f"{self.node}.json"
 
     def write_report(self, data: dict[str, Any]) -> None:
-        """A node's own figures; the launcher merges reports/*.json into report.json."""
-        p = self.report_path()
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_suffix(".tmp")
-        tmp.write_text(json.dumps(data, indent=2, sort_keys=True, default=float))
-        tmp.replace(p)
+        """A node's own figures; the launcher merges reports/*.json into report.json.  Atomic
+        and durable (``archytas.runio.write_json_atomic``): a reader sees the old report or the
+        new one, never half of one; a full disk raises ``RunFileError`` saying so."""
+        write_json_atomic(self.report_path(), data)
 
 
 def add_common_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import queue
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -96,10 +97,27 @@ class SilentUntilResume:
 
 def run_truth_loop(session, node: str, lockstep: bool,
                    on_truth: Callable[[TruthState], None], idle_timeout_s: float = 600.0,
-                   ack_period_s: float | None = None) -> dict:
+                   ack_period_s: float | None = None,
+                   stop: threading.Event | None = None) -> dict:
     """Subscribe to truth, call ``on_truth`` for each sample in order, ack it (lockstep), and
     return when the flight node has said Done and every sample up to its final time has been
-    processed.  Returns loop statistics."""
+    processed.  Returns loop statistics.
+
+    ``stop`` ends the loop early (``stats["stopped"] = STOPPED_BY_SIGNAL``); without one, SIGTERM
+    and SIGINT set the loop's own for its duration (``archytas.runio.stop_on_signals``), so a
+    node stopped by the launcher, compose or Ctrl-C returns normally and writes its report."""
+    from archytas.runio import stop_on_signals
+
+    with stop_on_signals(stop) as ev:
+        return _truth_loop(session, node, on_truth, idle_timeout_s, ack_period_s, ev)
+
+
+STOPPED_BY_SIGNAL = "stop requested (SIGTERM / SIGINT)"
+
+
+def _truth_loop(session, node: str, on_truth: Callable[[TruthState], None],
+                idle_timeout_s: float, ack_period_s: float | None,
+                stop: threading.Event) -> dict:
     from archytas.clock import LockstepClient
 
     q: queue.Queue[bytes] = queue.Queue()
@@ -111,6 +129,9 @@ def run_truth_loop(session, node: str, lockstep: bool,
     done_seen: float | None = None
     try:
         while True:
+            if stop.is_set():
+                stats["stopped"] = STOPPED_BY_SIGNAL
+                break
             try:
                 payload = q.get(timeout=0.2)
             except queue.Empty:
