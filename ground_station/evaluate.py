@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from archytas.contracts.integrity import alert_limits
+from archytas.runio import write_atomic
 from ground_station import metrics, plots, report, runio
 
 
@@ -254,8 +255,7 @@ def evaluate_run(run_dir: Path) -> dict:
     md, html = report.write_reports(run_dir, result)
     result["report_md"], result["report_html"] = str(md), str(html)
     out = run_dir / "reports" / "evaluation.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2, sort_keys=True, default=_json_default))
+    write_atomic(out, json.dumps(result, indent=2, sort_keys=True, default=_json_default))
     return json.loads(json.dumps(result, default=_json_default))
 
 

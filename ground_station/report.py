@@ -10,6 +10,7 @@ import base64
 import html
 from pathlib import Path
 
+from archytas.runio import write_atomic
 from ground_station import metrics
 
 
@@ -222,6 +223,6 @@ def _md_to_html(md: str, run_dir: Path) -> str:
 def write_reports(run_dir: Path, res: dict) -> tuple[Path, Path]:
     md = markdown(res, run_dir)
     p_md, p_html = run_dir / "report.md", run_dir / "report.html"
-    p_md.write_text(md)
-    p_html.write_text(_md_to_html(md, run_dir))
+    write_atomic(p_md, md)
+    write_atomic(p_html, _md_to_html(md, run_dir))
     return p_md, p_html

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from archytas.runio import write_atomic
 from ground_station import metrics, runio
 
 _port_lock = threading.Lock()
@@ -263,9 +264,9 @@ def run_campaign(scenario: str, runs: int, out_dir: Path, jobs: int | None = os.
                     for r in results],
     }
     camp["estimators"] = _aggregate(results, out_dir)
-    (out_dir / "campaign.json").write_text(json.dumps(camp, indent=2, sort_keys=True,
-                                                      default=float))
-    (out_dir / "campaign.md").write_text(_markdown(camp))
+    write_atomic(out_dir / "campaign.json", json.dumps(camp, indent=2, sort_keys=True,
+                                                       default=float))
+    write_atomic(out_dir / "campaign.md", _markdown(camp))
     camp["report_md"] = str(out_dir / "campaign.md")
     return camp
 

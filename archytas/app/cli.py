@@ -40,7 +40,9 @@ def _add_overrides(p: argparse.ArgumentParser) -> None:
         help=f"scenario name or TOML path (default approach; available: {', '.join(available())})",
     )
     p.add_argument("--out", type=Path, default=None,
-                   help="run folder (default runs/<scenario>-<time>-s<seed>)")
+                   help="run folder (default runs/<scenario>-<time>-s<seed>); must be new or empty")
+    p.add_argument("--force", action="store_true",
+                   help="reuse a non-empty --out: its contents move into previous-<time>/")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--duration", type=float, default=None, help="sim seconds")
     p.add_argument("--profile", default=None, help="GNSS error profile: thesis-1994 | modern")
@@ -78,7 +80,7 @@ def cmd_run(a) -> int:
 
     try:
         report = run(a.scenario, a.out, _overrides(a), progress=not a.quiet,
-                     dashboard_port=a.dashboard_port)
+                     dashboard_port=a.dashboard_port, force=a.force)
     except NodeFailed as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -90,7 +92,7 @@ def cmd_up(a) -> int:
     from archytas.app.launcher import up
 
     return up(a.scenario, a.out, _overrides(a), dashboard_port=a.dashboard_port,
-              mavlink_port=a.mavlink_port, zenoh_port=a.zenoh_port)
+              mavlink_port=a.mavlink_port, zenoh_port=a.zenoh_port, force=a.force)
 
 
 def cmd_report(a) -> int:

@@ -36,6 +36,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from archytas.runio import write_atomic
 from archytas.scenario import ENV_KEYS
 from archytas.topology import FLIGHT, NODES, NodeSpec
 
@@ -245,8 +246,7 @@ def probe(endpoint: str | None, out: Path, timeout_s: float) -> int:
     session.close()
     with lock:
         stats["done_seen"] = finished
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(stats, indent=2, sort_keys=True))
+        write_atomic(out, json.dumps(stats, indent=2, sort_keys=True))
         print(f"probe: {json.dumps(stats, sort_keys=True)}", flush=True)
     return 0 if finished else 1
 

@@ -143,6 +143,7 @@ class Bench:
                 "ARCHYTAS_MAVLINK_PORT": str(self.mavlink_port),
                 "ARCHYTAS_DASHBOARD_PORT": str(self.dashboard_port or 0),
                 "PYTHONUNBUFFERED": "1",
+                "PYTHONSAFEPATH": "1",
                 "PYTHONPATH": os.pathsep.join(
                     [str(REPO_ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])
                 ),
@@ -162,7 +163,10 @@ class Bench:
         return [s.name for s in self.specs if s.lockstep]
 
     def _args(self, spec: NodeSpec) -> list[str]:
-        args = [sys.executable, "-m", spec.module]
+        # -P (and PYTHONSAFEPATH in env(), for the nodes' own children): the working directory,
+        # the run folder, is not put first on sys.path, so nothing placed there can shadow a
+        # module of the bench; modules come from PYTHONPATH (the repository) and the venv
+        args = [sys.executable, "-P", "-m", spec.module]
         if spec.name == "router":
             args += ["--listen", self.endpoint]
             if self.acl_path is not None:
@@ -416,9 +420,28 @@ class ProcessFaults:
                 entry["resumed_after_kill_wall_s"] = round(now - entry["killed_wall_s"], 2)
 
 
+def _set_aside(run_dir: Path) -> Path:
+    """``--force`` on a folder that holds an earlier run: its contents move, unchanged, into
+    ``RUN/previous-<time>/`` (nothing is deleted, and nothing of it is merged into the new
+    report)."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    dest = run_dir / f"previous-{stamp}"
+    k = 1
+    while dest.exists():
+        k += 1
+        dest = run_dir / f"previous-{stamp}-{k}"
+    entries = list(run_dir.iterdir())
+    dest.mkdir()
+    for p in entries:
+        p.rename(dest / p.name)
+    return dest
+
+
 def prepare(scenario: str, out_dir: Path | None, overrides: dict[str, Any] | None,
-            default_mode: str | None = None) -> tuple[Scenario, Path]:
-    """Resolve and validate everything before any process starts."""
+            default_mode: str | None = None, force: bool = False) -> tuple[Scenario, Path]:
+    """Resolve and validate everything before any process starts.  A non-empty ``out_dir`` is
+    refused (its nav CSVs and reports would be merged into the new report) unless ``force``,
+    which sets its contents aside (``_set_aside``)."""
     ov = dict(overrides or {})
     if default_mode and ov.get("mode") is None and not os.environ.get("ARCHYTAS_MODE"):
         ov["mode"] = default_mode
@@ -428,6 +451,18 @@ def prepare(scenario: str, out_dir: Path | None, overrides: dict[str, Any] | Non
     timeline_from_scenario(sc.faults)  # a bad fault timeline is refused before anything starts
     run_dir = Path(out_dir) if out_dir else default_run_dir(sc)
     run_dir = run_dir.resolve()
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ConfigError(f"--out {run_dir}: exists and is not a folder")
+    if run_dir.is_dir() and any(run_dir.iterdir()):
+        if not force:
+            names = sorted(p.name for p in run_dir.iterdir())
+            shown = ", ".join(names[:5]) + (", ..." if len(names) > 5 else "")
+            raise ConfigError(f"--out {run_dir} is not empty ({shown}): its files would be "
+                              "merged into this run's report; choose a new folder, or pass "
+                              "--force to move its contents into a previous-<time>/ subfolder")
+        moved = _set_aside(run_dir)
+        print(f"--force: the earlier contents of {run_dir} are now in {moved.name}/",
+              file=sys.stderr)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -441,14 +476,17 @@ def run(scenario: str, out_dir: Path | None = None, overrides: dict[str, Any] | 
         progress: bool = True, zenoh_port: int | None = None, can_channel: str | None = None,
         mavlink_port: int | None = None, dashboard_port: int | None = 0,
         nodes: list[str] | None = None, stall_timeout_s: float = 120.0,
-        evaluate: bool = True) -> dict:
-    """Run one scenario end to end; returns the report dict (also written to RUN/report.json)."""
-    sc, run_dir = prepare(scenario, out_dir, overrides, default_mode="fast")
+        evaluate: bool = True, force: bool = False) -> dict:
+    """Run one scenario end to end; returns the report dict (also written to RUN/report.json).
+    A run that fails (a node died, a stall, Ctrl-C) still leaves report.json, with ``failed``
+    saying why, and a ``FAILED`` marker file (``record_failure``)."""
+    sc, run_dir = prepare(scenario, out_dir, overrides, default_mode="fast", force=force)
     bench = Bench(sc, run_dir, zenoh_port=zenoh_port, can_channel=can_channel,
                   mavlink_port=mavlink_port, dashboard_port=dashboard_port, nodes=nodes)
     t0 = time.monotonic()
     prog = None
     faults = None
+    failure: BaseException | None = None
     try:
         bench.start()
         prog = _Progress(bench, sc.duration_s, progress)
@@ -480,16 +518,46 @@ def run(scenario: str, out_dir: Path | None = None, overrides: dict[str, Any] | 
                                  f"{', '.join(late)}")
             bench.sample_cpu()
             time.sleep(0.05)
+    except BaseException as exc:
+        failure = exc
+        raise
     finally:
         if prog is not None:
             prog.close()
         bench.stop()
+        if failure is not None:
+            meta = runfolder.run_meta(sc, run_dir, time.monotonic() - t0)
+            meta["cpu_s"] = {k: round(v, 2) for k, v in bench.cpu_s.items()}
+            meta["process_faults"] = faults.log if faults is not None else []
+            record_failure(run_dir, meta, failure)
     wall_s = time.monotonic() - t0
     meta = runfolder.run_meta(sc, run_dir, wall_s)
     meta["cpu_s"] = {k: round(v, 2) for k, v in bench.cpu_s.items()}
     meta["process_faults"] = faults.log if faults is not None else []
     meta["replays"] = run_replays(sc, run_dir, progress)
-    return runfolder.finalize(run_dir, meta, evaluate=evaluate)
+    try:
+        return runfolder.finalize(run_dir, meta, evaluate=evaluate)
+    except OSError as exc:  # a full disk: an error that says so, not a traceback
+        record_failure(run_dir, meta, exc)
+        raise NodeFailed(f"the run completed but its report could not be written: {exc}"
+                         ) from exc
+
+
+def record_failure(run_dir: Path, meta: dict, exc: BaseException) -> None:
+    """A failed run's report.json (``failed``: what and why; the nodes' reports as far as they
+    got, no evaluation) and its ``FAILED`` marker; a failure to write them is printed, never
+    raised over the original error."""
+    from archytas.runio import failure_marker
+
+    what = "interrupted" if isinstance(exc, KeyboardInterrupt) else type(exc).__name__
+    detail = str(exc) or what
+    meta = {**meta, "failed": {"error": what, "message": detail}}
+    for write in (lambda: failure_marker(run_dir, f"run failed: {what}", detail),
+                  lambda: runfolder.finalize(run_dir, meta, evaluate=False)):
+        try:
+            write()
+        except Exception as werr:  # noqa: BLE001 -- the run's own error is the one to raise
+            print(f"could not record the failure in {run_dir}: {werr}", file=sys.stderr)
 
 
 def run_replays(sc: Scenario, run_dir: Path, progress: bool = True) -> dict:
@@ -517,15 +585,17 @@ def run_replays(sc: Scenario, run_dir: Path, progress: bool = True) -> dict:
 
 
 def up(scenario: str, out_dir: Path | None = None, overrides: dict[str, Any] | None = None, *,
-       dashboard_port: int = 8765, mavlink_port: int = 14550, zenoh_port: int = 7447) -> int:
+       dashboard_port: int = 8765, mavlink_port: int = 14550, zenoh_port: int = 7447,
+       force: bool = False) -> int:
     """Realtime bench for a ground station; Ctrl-C stops it and leaves no orphan."""
-    sc, run_dir = prepare(scenario, out_dir, overrides, default_mode="realtime")
+    sc, run_dir = prepare(scenario, out_dir, overrides, default_mode="realtime", force=force)
     bench = Bench(sc, run_dir, zenoh_port=zenoh_port, mavlink_port=mavlink_port,
                   dashboard_port=dashboard_port)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     t0 = time.monotonic()
+    failure: BaseException | None = None
     try:
         bench.start()
         print(f"bench up: run folder {run_dir}", file=sys.stderr)
@@ -541,10 +611,17 @@ def up(scenario: str, out_dir: Path | None = None, overrides: dict[str, Any] | N
                 announced = True
             stop.wait(0.2)
     except NodeFailed as exc:
+        failure = exc
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except BaseException as exc:
+        failure = exc
+        raise
     finally:
         bench.stop()
         meta = runfolder.run_meta(sc, run_dir, time.monotonic() - t0)
-        runfolder.finalize(run_dir, meta, evaluate=False)
+        if failure is not None:
+            record_failure(run_dir, meta, failure)
+        else:
+            runfolder.finalize(run_dir, meta, evaluate=False)
     return 0

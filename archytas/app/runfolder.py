@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from archytas.runio import write_atomic
 from archytas.scenario import Scenario
 
 
@@ -67,6 +68,6 @@ def finalize(run_dir: Path, meta: dict, evaluate: bool = True) -> dict:
     report.update({k: v for k, v in evaluation.items() if k != "estimators"})
     report["navigation"] = evaluation.get("estimators", {})
     report["nodes"] = nodes
-    (run_dir / "report.json").write_text(json.dumps(report, indent=2, sort_keys=True,
-                                                    default=float))
+    write_atomic(run_dir / "report.json", json.dumps(report, indent=2, sort_keys=True,
+                                                     default=float))
     return report
