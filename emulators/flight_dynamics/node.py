@@ -205,7 +205,7 @@ def run(
         wall_s = time.monotonic() - wall0  # the clock's own run (realtime_factor)
         if writer.close() != 0:
             _log(f"ERROR: truth.csv writer failed ({writer.broken or 'its exit code'}): "
-                 "truth.csv is incomplete (truth.bin from the recorder is whole)")
+                 "truth.csv is incomplete")
             rc = rc or 1
         csv_flush_s = time.monotonic() - wall0 - wall_s
     if stop.is_set() and rc == 0:
