@@ -170,9 +170,11 @@ def test_dockerfile_copies_every_package_and_the_scenarios():
 # ------------------------------------------------------------------------- probe and finalize
 
 
-@pytest.mark.integration
-def test_probe_counts_every_truth_sample_until_done(tmp_path):
-    """In-process router on a free port, 500 samples then Done: the probe must count all 500."""
+def _probe_run(tmp_path, done_first: bool, drain_max_s: float = 10.0):
+    """In-process router on a free port; the probe in a thread; 500 truth samples (t = 0 ..
+    2.495 s) and Done(2.495), Done after them or (``done_first``) before them, which is how the
+    probe's two callback threads can see them (Done handled while truth is still delivered)."""
+    import json
     import socket
 
     import zenoh
@@ -189,34 +191,48 @@ def test_probe_counts_every_truth_sample_until_done(tmp_path):
     router = zenoh.open(router_config(endpoint))
     out = tmp_path / "probe.json"
     result = {}
-    t = threading.Thread(target=lambda: result.setdefault("rc", compose.probe(endpoint, out, 30.0)))
+    t = threading.Thread(target=lambda: result.setdefault(
+        "rc", compose.probe(endpoint, out, 30.0, drain_max_s=drain_max_s)))
     pub_session = open_client(endpoint)
     try:
-        # wait (event, not sleep) until the probe's subscription has reached the router
-        matching = threading.Event()
+        # wait (event, not sleep) until the probe's subscriptions have reached the router
+        matching, done_matching = threading.Event(), threading.Event()
         pub = reliable_publisher(pub_session, keys.TRUTH)
-        listener = pub.declare_matching_listener(lambda st: st.matching and matching.set())
+        done_pub = reliable_publisher(pub_session, keys.CLOCK_DONE)
+        listeners = [pub.declare_matching_listener(lambda st: st.matching and matching.set()),
+                     done_pub.declare_matching_listener(
+                         lambda st: st.matching and done_matching.set())]
         t.start()
-        assert matching.wait(20.0), "probe never subscribed"
+        assert matching.wait(20.0) and done_matching.wait(20.0), "probe never subscribed"
+        if done_first:
+            done_pub.put(Done(499 * 0.005).encode())
         zero = (0.0, 0.0, 0.0)
         for i in range(500):
             st = TruthState(i * 0.005, 2300, 1000.0 + i * 0.005, 0.1, 0.2, 10.0, zero, zero, zero,
                             0.1, 0.2, 11.0, zero, zero, 0.0, 0.0, 0.0, zero, zero, zero,
                             30.0, 0.0, 0.5, False, 0)
             pub.put(encode_truth(st))
-        done_pub = reliable_publisher(pub_session, keys.CLOCK_DONE)
-        done_pub.put(Done(499 * 0.005).encode())
-        t.join(30.0)
-        listener.undeclare()
+        if not done_first:
+            done_pub.put(Done(499 * 0.005).encode())
+        t.join(40.0)
+        for li in listeners:
+            li.undeclare()
     finally:
         pub_session.close()
         router.close()
-    import json
+    return result.get("rc"), json.loads(out.read_text())
 
-    stats = json.loads(out.read_text())
-    assert result["rc"] == 0
+
+@pytest.mark.integration
+@pytest.mark.parametrize("done_first", [False, True], ids=["done-after", "done-overtakes"])
+def test_probe_counts_every_truth_sample_until_done(tmp_path, done_first):
+    """500 samples then Done: the probe must count all 500, also when Done is handled before
+    the truth published ahead of it (the race of two callback threads, made certain here)."""
+    rc, stats = _probe_run(tmp_path, done_first)
+    assert rc == 0
     assert (stats["samples"], stats["decode_errors"], stats["non_increasing"]) == (500, 0, 0)
-    assert stats["done_seen"] and stats["last_t_s"] == pytest.approx(499 * 0.005, abs=1e-12)
+    assert stats["done_seen"] and stats["complete"]
+    assert stats["last_t_s"] == pytest.approx(499 * 0.005, abs=1e-12)
 
 
 def test_finalize_writes_the_scenario_as_run_and_report_json(tmp_path, monkeypatch):

@@ -204,51 +204,76 @@ def stale() -> list[str]:
 # ---------------------------------------------------------------------------------------- probe
 
 
-def probe(endpoint: str | None, out: Path, timeout_s: float) -> int:
-    """Count truth samples on the bus until Done; write ``{"samples": N, ...}`` to ``out``."""
+PROBE_DRAIN_MAX_S = 10.0  # after Done: how long the truth up to its final time may take to arrive
+
+
+def probe(endpoint: str | None, out: Path, timeout_s: float,
+          drain_max_s: float = PROBE_DRAIN_MAX_S) -> int:
+    """Count truth samples on the bus until Done and every sample up to Done's final time;
+    write ``{"samples": N, ...}`` to ``out``.
+
+    Truth and Done arrive on two subscribers, whose callbacks Zenoh runs on its own threads: Done
+    can be handled while truth samples published before it are still being delivered.  So Done
+    alone does not end the count: the probe keeps both subscriptions until it has seen a truth
+    sample at Done's final time (``complete``), or ``drain_max_s`` has passed without one (then
+    ``complete`` is false and the shortfall shows in ``samples``), as the nodes' truth loop does."""
     from archytas.bus.zenoh_bus import open_client
     from archytas.contracts import keys
     from archytas.contracts.clock import Done
     from archytas.contracts.truth import decode_truth
 
-    lock = threading.Lock()
-    done = threading.Event()
+    cv = threading.Condition()
     stats = {"samples": 0, "decode_errors": 0, "first_t_s": None, "last_t_s": None,
              "non_increasing": 0, "final_sim_time_s": None}
+    done_seen = [False]
 
     def on_truth(sample) -> None:
         try:
             st = decode_truth(sample.payload.to_bytes())
         except ValueError:
-            with lock:
+            with cv:
                 stats["decode_errors"] += 1
             return
         t = float(st.t_s)
-        with lock:
+        with cv:
             if stats["last_t_s"] is not None and t <= stats["last_t_s"]:
                 stats["non_increasing"] += 1
             stats["samples"] += 1
             stats["first_t_s"] = t if stats["first_t_s"] is None else stats["first_t_s"]
-            stats["last_t_s"] = t
+            stats["last_t_s"] = t if stats["last_t_s"] is None else max(stats["last_t_s"], t)
+            cv.notify_all()
 
     def on_done(sample) -> None:
-        with lock:
-            stats["final_sim_time_s"] = Done.decode(sample.payload.to_bytes()).final_sim_time_s
-        done.set()
+        try:
+            final = Done.decode(sample.payload.to_bytes()).final_sim_time_s
+        except (ValueError, KeyError, TypeError):
+            return
+        with cv:
+            stats["final_sim_time_s"] = final
+            done_seen[0] = True
+            cv.notify_all()
+
+    def complete() -> bool:  # under cv
+        final, last = stats["final_sim_time_s"], stats["last_t_s"]
+        return done_seen[0] and (final is None or (last is not None and last >= final - 1e-9)
+                                 or (final <= 0 and stats["samples"] == 0))
 
     session = open_client(endpoint)
     subs = [session.declare_subscriber(keys.TRUTH, on_truth),
             session.declare_subscriber(keys.CLOCK_DONE, on_done)]
     print("probe subscribed", flush=True)  # ci/compose-smoke.sh starts the nodes after this line
-    finished = done.wait(timeout_s)
+    with cv:
+        finished = cv.wait_for(lambda: done_seen[0], timeout_s)
+        whole = finished and cv.wait_for(complete, drain_max_s)
     for s in subs:
         s.undeclare()
     session.close()
-    with lock:
+    with cv:
         stats["done_seen"] = finished
+        stats["complete"] = bool(whole)
         write_atomic(out, json.dumps(stats, indent=2, sort_keys=True))
         print(f"probe: {json.dumps(stats, sort_keys=True)}", flush=True)
-    return 0 if finished else 1
+    return 0 if finished and whole else 1
 
 
 def finalize(run_dir: Path, wall_s: float | None) -> int:
