@@ -3,6 +3,7 @@ every other node's lockstep client."""
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
@@ -32,16 +33,36 @@ class LockstepGate:
         self.window_s = window_s
         self._acks: dict[str, float] = {}
         self._cv = threading.Condition()
+        # acks not taken, by reason: "undecodable", "not_finite", "bad_key", "impersonation"
+        # (payload names another node than its key)
+        self.refused: dict[str, int] = {}
         self._sub = session.declare_subscriber(keys.CLOCK_ACK_ALL, self._on_ack)
 
+    def _refuse(self, reason: str) -> None:
+        with self._cv:
+            self.refused[reason] = self.refused.get(reason, 0) + 1
+
     def _on_ack(self, sample: zenoh.Sample) -> None:
+        """An ack counts for the node of its key expression (``keys.ack_node``): a node can
+        only ever advance its own clock, whatever its payload says."""
+        node = keys.ack_node(str(sample.key_expr))
+        if node is None:
+            self._refuse("bad_key")
+            return
         try:
             ack = Ack.decode(sample.payload.to_bytes())
         except (ValueError, KeyError, TypeError):
+            self._refuse("undecodable")
+            return
+        if ack.node != node:
+            self._refuse("impersonation")
+            return
+        if not math.isfinite(ack.sim_time_s):
+            self._refuse("not_finite")
             return
         with self._cv:
-            if ack.node in self.nodes:
-                self._acks[ack.node] = max(self._acks.get(ack.node, READY), ack.sim_time_s)
+            if node in self.nodes:
+                self._acks[node] = max(self._acks.get(node, READY), ack.sim_time_s)
                 self._cv.notify_all()
 
     def missing(self) -> list[str]:

@@ -301,12 +301,15 @@ class _Progress:
                                             password=password, retries=50)
 
                 def on_ack(sample):
+                    node = keys.ack_node(str(sample.key_expr))  # identity from the key only
                     try:
                         a = Ack.decode(sample.payload.to_bytes())
-                    except (ValueError, KeyError):
+                    except (ValueError, KeyError, TypeError):
+                        return
+                    if node is None or a.node != node or not math.isfinite(a.sim_time_s):
                         return
                     self.t = max(self.t, a.sim_time_s)
-                    self.acks[a.node] = max(self.acks.get(a.node, a.sim_time_s), a.sim_time_s)
+                    self.acks[node] = max(self.acks.get(node, a.sim_time_s), a.sim_time_s)
 
                 self._sub = self._session.declare_subscriber(keys.CLOCK_ACK_ALL, on_ack)
             except Exception as exc:  # noqa: BLE001 -- progress is cosmetic; never fail a run

@@ -26,3 +26,14 @@ LOG = f"{PREFIX}/log"  # + "/<node>"
 
 def ack_key(node: str) -> str:
     return f"{CLOCK_ACK}/{node}"
+
+
+def ack_node(key_expr: str) -> str | None:
+    """The node an ack is from, read from its key (``archytas/clock/ack/<node>``: the key the
+    router's access control lets only that node publish on), never from the payload; None for a
+    key that is not one node's ack key."""
+    prefix = CLOCK_ACK + "/"
+    if not key_expr.startswith(prefix):
+        return None
+    node = key_expr[len(prefix):]
+    return node if node and "/" not in node and "*" not in node and "$" not in node else None
