@@ -177,7 +177,8 @@ def floods(n: int) -> list[dict]:
     rows.append({"queue": "FaultBoard commands (max_pending 1024)", "fed": n, "held": b.pending,
                  "dropped": b.dropped, "peak_traced_kb": round(grown / 1024)})
 
-    # 2. CAN link shim: every frame held (delayed 60 s, the kind's maximum), max_held 4096
+    # 2. CAN link shim: every frame held (delayed CAN_MAX_DELAY_S, the maximum on a CAN target),
+    #    max_held MAX_HELD (CAN_MAX_HOLD_S of 400 Hz frames)
     # 3. Zenoh link shim: every sample held likewise
     for fn, what in ((_flood_can_shim, "CAN shim held frames"), (_flood_zenoh_shim,
                                                                  "Zenoh link held samples")):
@@ -210,7 +211,8 @@ def _flood_can_shim(sc, n: int) -> dict:
         F.encode_command(
             F.inject(
                 F.validate_fault(
-                    "can_bus", "delayed", 0.0, 0.0, {"delay_s": 60.0}, fault_id="flood"
+                    "can_bus", "delayed", 0.0, 0.0, {"delay_s": F.CAN_MAX_DELAY_S},
+                    fault_id="flood"
                 )
             )
         )

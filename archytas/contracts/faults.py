@@ -409,6 +409,29 @@ class FaultSpec:
                 "start_s": self.start_s, "duration_s": self.duration_s, "params": dict(self.params)}
 
 
+# The CAN link shim holds a delayed frame until it is due (archytas/faults/can_link.py); it can
+# hold CAN_MAX_HOLD_S of the fastest IMU's frames (400 Hz x 7 frames) without dropping one.  A
+# single CAN delay or jitter is therefore limited to CAN_MAX_DELAY_S, so that one delay and one
+# jitter at their maxima (20 s) fit; a CAN gateway that buffers longer than 10 s is a dead link
+# (use off / bus_off).  Other links (GNSS, DGPS) hold whole epochs, a few a second: no limit.
+CAN_MAX_DELAY_S = 10.0
+CAN_MAX_HOLD_S = 25.0
+_CAN_TARGETS = ("imu_can", "can_bus")
+_CAN_LATENCY_PARAMS = {"delayed": "delay_s", "jitter": "max_delay_s"}
+
+
+def _check_can_latency(target: str, kind: str, params: Mapping[str, Any], where: str) -> None:
+    name = _CAN_LATENCY_PARAMS.get(kind)
+    if name is None or target not in _CAN_TARGETS:
+        return
+    v = float(params[name])
+    if v > CAN_MAX_DELAY_S:
+        raise FaultError(
+            f"{where}.params.{name} = {v!r} is above {CAN_MAX_DELAY_S:g} s for target {target}: "
+            f"the CAN link shim holds at most {CAN_MAX_HOLD_S:g} s of frames at 400 Hz without "
+            "losing one (a longer outage is off / bus_off)")
+
+
 def validate_fault(target: Any, kind: Any, start_s: Any = None, duration_s: Any = 0.0,
                    params: Mapping[str, Any] | None = None, fault_id: str = "", source: str = "api",
                    where: str = "fault", coerce: bool = False) -> FaultSpec:
@@ -451,6 +474,7 @@ def validate_fault(target: Any, kind: Any, start_s: Any = None, duration_s: Any 
             raise FaultError(f"{key} is required for type {kind!r} ({p.describe()})")
         else:
             out[name] = p.default
+    _check_can_latency(target, kind, out, where)
     if not isinstance(fault_id, str) or len(fault_id) > 128:
         raise FaultError(f"{where}.id must be a string of at most 128 characters")
     return FaultSpec(fault_id or f"{target}.{kind}", target, kind, start_s, duration_s,

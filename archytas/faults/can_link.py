@@ -11,22 +11,27 @@ bus_off, babbling, intermittent, counter_reset; on ``imu_can`` (the device's tra
 off (sensor=all), slow, delayed, intermittent, counter_reset.  Pure apart from ``bus.send``:
 the random draws come from the given numpy Generator and are made only while a fault that needs
 them is active, so a fault-free run draws nothing and a faulted run is reproducible by seed.
-Held frames (delay, jitter, reordering) are bounded by ``max_held``; babbling is generated on
-the fly at its rate, at most ``max_babble_per_send`` frames per call (rate-limited: a babbler
-cannot exhaust memory).  ``stats`` counts every action.
+Held frames (delay, jitter, reordering) are bounded by ``max_held``, by default sized to hold
+``CAN_MAX_HOLD_S`` of the fastest IMU's frames (``MAX_HELD``), so that any delay the catalogue
+accepts on a CAN target (at most ``CAN_MAX_DELAY_S``, plus a jitter) loses nothing; a frame that
+does not fit (several delays stacked beyond that) is counted ``dropped_hold_full`` and said once
+on stderr.  Babbling is generated on the fly at its rate, at most ``max_babble_per_send`` frames
+per call (rate-limited: a babbler cannot exhaust memory).  ``stats`` counts every action.
 """
 
 from __future__ import annotations
 
 import heapq
 import math
+import sys
 from collections import Counter
 from typing import Any
 
 import can
 import numpy as np
 
-from archytas.contracts.imu_can import BITRATE_BPS, FRAME_IDS, frame_crc
+from archytas.contracts.faults import CAN_MAX_HOLD_S
+from archytas.contracts.imu_can import BITRATE_BPS, FRAME_IDS, FRAMES_PER_SAMPLE, frame_crc
 from archytas.faults.board import FaultBoard
 
 _IMU_IDS = frozenset(FRAME_IDS)
@@ -35,10 +40,14 @@ _IMU_IDS = frozenset(FRAME_IDS)
 LINK_KINDS = frozenset(("bus_off", "off", "intermittent", "slow", "babbling", "frame_loss",
                         "counter_reset", "corruption", "delayed", "jitter", "reordering"))
 BABBLE_FRAME_BITS = 111  # classic 11-bit frame with 8 data bytes, no stuff bits (contracts.imu_can)
+MAX_IMU_RATE_HZ = 400  # the scenario's upper bound on imu.rate_hz (archytas/scenario.py)
+# CAN_MAX_HOLD_S of frames at the fastest IMU rate: 70,000 frames, ~25 MB when all are held
+MAX_HELD = math.ceil(CAN_MAX_HOLD_S * MAX_IMU_RATE_HZ * FRAMES_PER_SAMPLE)
 
 
 class FaultyCanSender:
-    def __init__(self, bus: Any, board: FaultBoard, rng: np.random.Generator, max_held: int = 4096,
+    def __init__(self, bus: Any, board: FaultBoard, rng: np.random.Generator,
+                 max_held: int = MAX_HELD,
                  max_babble_per_send: int = 256) -> None:
         self.bus = bus
         self.board = board
@@ -182,6 +191,10 @@ class FaultyCanSender:
 
     def _hold(self, release_s: float, msg: can.Message) -> None:
         if len(self._held) >= self.max_held:
+            if not self.stats["dropped_hold_full"]:
+                print(f"can link: {self.max_held} frames held, the delay exceeds what the link "
+                      "holds; further delayed frames are dropped (counted dropped_hold_full)",
+                      file=sys.stderr, flush=True)
             self.stats["dropped_hold_full"] += 1
             return
         self._seq += 1
