@@ -37,6 +37,7 @@ the others are dropped and counted ``unsigned:<MSG>`` / ``bad_signature:<MSG>``.
 from __future__ import annotations
 
 import hashlib
+import hmac
 import os
 import string
 import sys
@@ -92,7 +93,7 @@ def _verified_check_signature(self: Any, msgbuf: bytearray, srcSystem: int,
     h = hashlib.sha256()
     h.update(self.signing.secret_key)
     h.update(msgbuf[:-6])
-    if h.digest()[:6] != bytes(msgbuf[-6:]):
+    if not hmac.compare_digest(h.digest()[:6], bytes(msgbuf[-6:])):  # constant time
         return False
     streams = self.signing.stream_timestamps
     key = (link_id, srcSystem, srcComponent)

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 
+from archytas.bus.zenoh_bus import is_loopback_host
 from archytas.runio import dumps_strict
 
 
@@ -27,8 +28,9 @@ def page_html() -> bytes:
 
 class DashboardServer:
     def __init__(self, snapshot: Callable[[], dict], port: int, host: str = "127.0.0.1"):
-        if not host.startswith("127."):
-            raise ValueError(f"dashboard host {host!r}: the bench serves on loopback only")
+        if not is_loopback_host(host) or host == "localhost":
+            raise ValueError(f"dashboard host {host!r}: the bench serves on a loopback address "
+                             "only (127.0.0.0/8, ::1)")
         page = page_html()
 
         class Handler(BaseHTTPRequestHandler):

@@ -34,6 +34,7 @@ import secrets
 from pathlib import Path
 
 from archytas.contracts import keys
+from archytas.runio import write_atomic
 
 PUB_MESSAGES = ["put", "delete"]
 
@@ -115,28 +116,32 @@ def make_credentials(users: tuple[str, ...] = USERS) -> dict[str, str]:
     return {u: secrets.token_urlsafe(18) for u in users}
 
 
+def private_folder(path: str | Path) -> Path:
+    """``path`` as a folder only its owner can enter (0700), created so or tightened."""
+    d = Path(path)
+    d.mkdir(mode=0o700, parents=True, exist_ok=True)
+    os.chmod(d, 0o700)
+    return d
+
+
 def write_dictionary(path: str | Path, creds: dict[str, str]) -> Path:
-    """zenoh's usrpwd dictionary file: one ``user:password`` per line, readable by the owner
-    only."""
+    """zenoh's usrpwd dictionary file: one ``user:password`` per line, in a 0700 folder, the file
+    0600 from its creation (never readable by others, not even for a moment), atomically."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
+    private_folder(p.parent)
     for u, pw in creds.items():
         if ":" in u or "\n" in u or "\n" in pw:
             raise ValueError(f"user {u!r}: ':' and newlines are not allowed in credentials")
-    p.write_text("".join(f"{u}:{pw}\n" for u, pw in creds.items()))
-    os.chmod(p, 0o600)
-    return p
+    return write_atomic(p, "".join(f"{u}:{pw}\n" for u, pw in creds.items()), mode=0o600)
 
 
 def write_router_acl(folder: str | Path, creds: dict[str, str]) -> Path:
-    """Write ``users.txt`` (dictionary) and ``acl.json`` (for ``router --acl``); returns
-    acl.json."""
-    d = Path(folder)
+    """Write ``users.txt`` (dictionary) and ``acl.json`` (for ``router --acl``) into a 0700
+    folder, both 0600; returns acl.json."""
+    d = private_folder(folder)
     dict_path = write_dictionary(d / "users.txt", creds)
-    acl_path = d / "acl.json"
-    acl_path.write_text(json.dumps(router_acl(dict_path.resolve(), tuple(creds)), indent=2))
-    os.chmod(acl_path, 0o600)
-    return acl_path
+    return write_atomic(d / "acl.json", json.dumps(router_acl(dict_path.resolve(), tuple(creds)),
+                                                   indent=2), mode=0o600)
 
 
 def node_env(node: str, creds: dict[str, str]) -> dict[str, str]:

@@ -101,6 +101,7 @@ class LoopbackCanBus(can.BusABC):
         tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, lo)
         tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
         tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+        tx.bind(("127.0.0.1", 0))  # its reply port listens on lo only, not 0.0.0.0
         self._rx, self._tx = rx, tx
         self._sendto = tx.sendto
         self._dest = (self.group, self.port)

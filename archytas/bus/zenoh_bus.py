@@ -8,6 +8,7 @@ nothing is dropped in fast mode; flow is bounded by the lockstep window (contrac
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import os
 import time
@@ -23,13 +24,29 @@ def endpoint_from_env(flag: str | None = None) -> str:
     return flag or os.environ.get(ENV_ENDPOINT) or DEFAULT_ENDPOINT
 
 
+def is_loopback_host(host: str) -> bool:
+    """True for an IP literal in 127.0.0.0/8 or ::1 (parsed, not a string prefix: the name
+    ``127.0.0.1.nip.io`` resolves off-host) or the name ``localhost`` itself."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 def check_loopback(endpoint: str) -> None:
-    """Refuse any endpoint that is not on loopback: the bench never talks off this host."""
+    """Refuse any endpoint that is not on loopback: the bench never talks off this host.
+    ``proto/host:port`` with host an IP literal (IPv6 in brackets) or ``localhost`` and a port
+    in 1..65535; a Zenoh endpoint's ``#config`` / ``?metadata`` suffix is not accepted."""
     proto, _, addr = endpoint.partition("/")
-    host = addr.rsplit(":", 1)[0].strip("[]")
-    if proto not in ("tcp", "udp", "unixsock-stream") or (
-        proto != "unixsock-stream" and not (host.startswith("127.") or host in ("::1", "localhost"))
-    ):
+    ok = proto in ("tcp", "udp", "unixsock-stream")
+    if ok and proto != "unixsock-stream":
+        host, sep, port = addr.rpartition(":")
+        if host.startswith("[") and host.endswith("]"):
+            host = host[1:-1]
+        ok = bool(sep) and port.isdigit() and 0 < int(port) < 65536 and is_loopback_host(host)
+    if not ok:
         raise ValueError(
             f"zenoh endpoint {endpoint!r} is not on loopback; use tcp/127.0.0.1:PORT "
             "(the bench stays on loopback)"
