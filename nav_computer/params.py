@@ -220,6 +220,8 @@ class ParamStore:
         self.specs: tuple[ParamSpec, ...] = tuple(specs)
         self._by_id = {s.param_id: s for s in specs}
         self.changes: list[tuple[str, float]] = []
+        self.reverted: list[tuple[str, float, str]] = []  # (id, value not kept, why)
+        self._before: tuple[str, NavParams, EstimatorConfig] | None = None
 
     def __len__(self) -> int:
         return len(self.specs)
@@ -263,12 +265,26 @@ class ParamStore:
             new = int(round(value))
         else:
             new = value
+        self._before = (param_id, self.nav, self.est)
         if s.owner == "nav":
             self.nav = replace(self.nav, **{s.field: new})
         else:
             self.est = replace(self.est, **{s.field: new})
         self.changes.append((param_id, float(new)))
         return float(new)
+
+    def revert(self, param_id: str, why: str) -> float:
+        """Undo the last ``set`` of ``param_id`` (its value could not be applied: ``why``);
+        returns the value in force again.  Raises KeyError if that was not the last change."""
+        if self._before is None or self._before[0] != param_id:
+            raise KeyError(f"{param_id} was not the last parameter set; nothing to revert")
+        _, nav, est = self._before
+        self.reverted.append((param_id, self.get(param_id), why))
+        self.nav, self.est = nav, est
+        self._before = None
+        if self.changes and self.changes[-1][0] == param_id:
+            self.changes.pop()
+        return self.get(param_id)
 
 
 def _range_of(table: dict[str, ParamRange], field_name: str) -> ParamRange:

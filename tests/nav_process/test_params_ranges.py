@@ -100,3 +100,18 @@ def test_both_estimators_fly_with_every_parameter_at_one_end_of_its_range(side):
         res = run_estimator(make_estimator(name, st.est, *ORIGIN), run)
         # THEN no exception, and every solution is a finite number (initialised or not)
         assert len(res.t_rel_s) > 0 and np.isfinite(res.err_enu_m).all(), name
+
+
+def test_a_change_that_could_not_be_applied_is_reverted():
+    # GIVEN GATE_SIGMA set to 3
+    st = _store()
+    st.set("GATE_SIGMA", 3.0)
+    # WHEN applying the next value fails in the node, and it reverts
+    st.set("GATE_SIGMA", 7.0)
+    assert st.revert("GATE_SIGMA", "estimator refused") == 3.0
+    # THEN 3 is in force, the change list holds only the kept change, the revert is recorded
+    assert st.get("GATE_SIGMA") == 3.0 and st.est.gate_sigma == 3.0
+    assert st.changes == [("GATE_SIGMA", 3.0)]
+    assert st.reverted == [("GATE_SIGMA", 7.0, "estimator refused")]
+    with pytest.raises(KeyError, match="nothing to revert"):
+        st.revert("GATE_SIGMA", "twice")
