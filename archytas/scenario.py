@@ -259,6 +259,29 @@ def _strings(v, key):
     return tuple(v)
 
 
+NOMINAL_CONSTELLATIONS = ("nominal-24", "nominal", "")
+
+
+def _constellation_path(value: Any, source: str) -> str:
+    """``gnss.constellation``: a nominal name, or a file.  A relative path is resolved against
+    the scenario file's folder (against the working directory for a scenario given as a dict),
+    never later against a node's working directory (the run folder); the file must exist."""
+    if not isinstance(value, str):
+        raise ConfigError(f"gnss.constellation = {value!r} must be a name or a file path")
+    if value in NOMINAL_CONSTELLATIONS:
+        return value
+    p = Path(value).expanduser()
+    if not p.is_absolute():
+        src = Path(source)
+        base = src.parent if source != "<dict>" and src.is_file() else Path.cwd()
+        p = base / p
+    p = p.resolve()
+    if not p.is_file():
+        raise ConfigError(f"gnss.constellation = {value!r}: no such file ({p}); use "
+                          f"{NOMINAL_CONSTELLATIONS[0]!r} or a YUMA almanac / RINEX nav file")
+    return str(p)
+
+
 def parse_scenario(raw: dict, source: str = "<dict>") -> Scenario:
     where = Path(source).name
     if not isinstance(raw, dict):
@@ -301,6 +324,7 @@ def parse_scenario(raw: dict, source: str = "<dict>") -> Scenario:
     _choice(ac.model, AIRCRAFT, "aircraft.model")
     _choice(ac.turbulence, ("none", "light", "moderate"), "aircraft.turbulence")
     gnss = _build(Gnss, raw.get("gnss", {}), "gnss")
+    gnss = replace(gnss, constellation=_constellation_path(gnss.constellation, source))
     _choice(gnss.profile, GNSS_PROFILES, "gnss.profile")
     _number(gnss.rate_hz, "gnss.rate_hz", 0.1, 10)
     _number(gnss.elevation_mask_deg, "gnss.elevation_mask_deg", 0, 60)

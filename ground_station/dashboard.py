@@ -3,7 +3,9 @@
 Routes: ``/`` the page (``static/dashboard.html``, vanilla JS + canvas, nothing fetched from the
 internet), ``/state.json`` the current ``LiveState.snapshot()`` as strict JSON (``state_json``:
 the page's ``JSON.parse`` refuses NaN and Infinity, so non-finite numbers are null; the page polls
-it every 100 ms, 10 Hz), ``/healthz``.  Binding anything but loopback is refused.
+it every 100 ms, 10 Hz), ``/healthz``.  Binding anything but loopback is refused, and so is a
+request whose Host header is not this server's loopback address (a page elsewhere that rebinds
+its own name to 127.0.0.1 cannot read the state): 403.
 """
 
 from __future__ import annotations
@@ -45,7 +47,16 @@ class DashboardServer:
                 self.end_headers()
                 self.wfile.write(body)
 
+            def _host_ok(self) -> bool:
+                port = self.server.server_address[1]
+                host = self.headers.get("Host", "")
+                return host in (f"127.0.0.1:{port}", f"localhost:{port}", f"[::1]:{port}",
+                                f"{self.server.server_address[0]}:{port}")
+
             def do_GET(self) -> None:
+                if not self._host_ok():
+                    self._send(403, b"forbidden: Host is not this loopback server", "text/plain")
+                    return
                 path = self.path.split("?", 1)[0]
                 if path in ("/", "/index.html"):
                     self._send(200, page, "text/html; charset=utf-8")

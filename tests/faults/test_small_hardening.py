@@ -91,3 +91,41 @@ def test_loopback_can_sending_socket_is_bound_to_127_0_0_1():
         assert host == "127.0.0.1"
     finally:
         bus.shutdown()
+
+
+def test_dashboard_refuses_a_foreign_host_header():
+    """DNS rebinding: a page on evil.example whose name now resolves to 127.0.0.1 sends
+    Host: evil.example:<port>; the server answers 403 and never the state."""
+    import http.client
+
+    server = DashboardServer(lambda: {"secret": 1}, 0).start()
+    try:
+        for host, want in ((f"evil.example:{server.port}", 403),
+                           (f"127.0.0.1:{server.port}", 200), (f"localhost:{server.port}", 200)):
+            c = http.client.HTTPConnection("127.0.0.1", server.port, timeout=5)
+            c.putrequest("GET", "/state.json", skip_host=True)
+            c.putheader("Host", host)
+            c.endheaders()
+            r = c.getresponse()
+            body = r.read()
+            c.close()
+            assert r.status == want, host
+            assert (b"secret" in body) == (want == 200)
+    finally:
+        server.stop()
+
+
+def test_a_relative_constellation_path_resolves_against_the_scenario_file(tmp_path):
+    from archytas.scenario import SCENARIO_DIR, ConfigError, load_scenario
+
+    text = (SCENARIO_DIR / "half-doublet.toml").read_text()
+    alm = tmp_path / "sc" / "week.alm"
+    alm.parent.mkdir()
+    alm.write_text("ID: 01\nEccentricity: 0\n")
+    sc_path = tmp_path / "sc" / "mine.toml"
+    sc_path.write_text(text + '\n[gnss]\nconstellation = "week.alm"\n' if "[gnss]" not in text
+                       else text.replace("[gnss]", '[gnss]\nconstellation = "week.alm"', 1))
+    assert load_scenario(str(sc_path)).gnss.constellation == str(alm.resolve())
+    sc_path.write_text(sc_path.read_text().replace('"week.alm"', '"missing.alm"'))
+    with pytest.raises(ConfigError, match=r"gnss.constellation = 'missing.alm': no such file"):
+        load_scenario(str(sc_path))
