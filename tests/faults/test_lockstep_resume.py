@@ -106,6 +106,9 @@ def test_idle_client_repeats_its_last_ack_so_a_router_restart_does_not_stall(tmp
             time.sleep(0.05)
         assert 3.0 in seen and max(seen) == 3.0
         client.close()
+        # an ack put just before close may still be on its way: let it land (loopback, < 0.3 s)
+        # before counting; a heartbeat after close would come within 2 periods (0.4 s)
+        time.sleep(0.3)
         n = len(seen)
         time.sleep(0.5)
         assert len(seen) == n  # nothing after close
