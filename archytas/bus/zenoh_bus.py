@@ -64,15 +64,16 @@ def _base_config(mode: str, user: str | None = None, password: str | None = None
     return cfg
 
 
-def client_config(endpoint: str, user: str | None = None,
-                  password: str | None = None) -> zenoh.Config:
+def client_config(endpoint: str, user: str | None = None, password: str | None = None,
+                  connect_timeout_ms: int = -1) -> zenoh.Config:
+    """``connect_timeout_ms`` -1 (nodes): retry the router forever, services in compose start in
+    any order; a positive value (one-shot tools): ``zenoh.open`` fails after it."""
     check_loopback(endpoint)
     cfg = _base_config("client", user, password)
     cfg.insert_json5("connect/endpoints", json.dumps([endpoint]))
     cfg.insert_json5("listen/endpoints", "[]")
-    # a client retries its router forever: services in compose start in any order
-    cfg.insert_json5("connect/timeout_ms", "-1")
-    cfg.insert_json5("connect/exit_on_failure", "false")
+    cfg.insert_json5("connect/timeout_ms", json.dumps(int(connect_timeout_ms)))
+    cfg.insert_json5("connect/exit_on_failure", "true" if connect_timeout_ms >= 0 else "false")
     # after a router restart (fault router_restart) reconnect within ~0.5 s, not zenoh's
     # default 1 s doubling backoff: the session re-declares its subscribers and publishers itself
     cfg.insert_json5("connect/retry", json.dumps(RECONNECT_RETRY))
@@ -90,15 +91,18 @@ def router_config(endpoint: str, extra: dict | None = None) -> zenoh.Config:
 
 
 def open_client(endpoint: str | None = None, user: str | None = None,
-                password: str | None = None, retries: int = 100) -> zenoh.Session:
-    """Open a client session, retrying while the router is not yet up (compose order)."""
+                password: str | None = None, retries: int = 100,
+                connect_timeout_s: float | None = None) -> zenoh.Session:
+    """Open a client session, retrying while the router is not yet up (compose order).
+    ``connect_timeout_s``: give up (ConnectionError) when no router has answered by then."""
     ep = endpoint_from_env(endpoint)
     user = user if user is not None else os.environ.get("ARCHYTAS_ZENOH_USER")
     password = password if password is not None else os.environ.get("ARCHYTAS_ZENOH_PASSWORD")
+    timeout_ms = -1 if connect_timeout_s is None else max(1, int(connect_timeout_s * 1000))
     last: Exception | None = None
-    for _ in range(retries):
+    for _ in range(retries if connect_timeout_s is None else 1):
         try:
-            return zenoh.open(client_config(ep, user, password))
+            return zenoh.open(client_config(ep, user, password, timeout_ms))
         except zenoh.ZError as exc:  # router not listening yet
             last = exc
             time.sleep(0.1)

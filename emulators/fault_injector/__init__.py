@@ -9,7 +9,10 @@
                                                      (``--mavlink udpin:127.0.0.1:PORT``) and
                                                      print its COMMAND_ACK; signed (MAVLink 2)
                                                      when $ARCHYTAS_MAVLINK_KEY(_FILE) is set
-    common flags: --zenoh ENDPOINT (default $ARCHYTAS_ZENOH), --dry-run (print, do not publish)
+    common flags: --zenoh ENDPOINT (default $ARCHYTAS_ZENOH), --dry-run (print, do not publish),
+                  --run-dir RUN (default $ARCHYTAS_RUN_DIR: the fault_injector's login is read
+                  from RUN/zenoh/users.txt unless $ARCHYTAS_ZENOH_USER is set),
+                  --connect-timeout S (default 5: no router by then -> exit 1, never a hang)
 
 Times are simulation seconds since scenario start; no ``--start`` means "now" (when each node
 processes the command).  Exit status: 0 sent, 2 bad input (one message naming the key and the
@@ -57,6 +60,11 @@ def _parser() -> argparse.ArgumentParser:
                         help="router endpoint ($ARCHYTAS_ZENOH, tcp/127.0.0.1:7447)")
         sp.add_argument("--dry-run", action="store_true",
                         help="print the command JSON, do not publish")
+        sp.add_argument("--run-dir", default=None,
+                        help="run folder whose zenoh/users.txt holds the fault_injector login "
+                             "($ARCHYTAS_RUN_DIR)")
+        sp.add_argument("--connect-timeout", type=float, default=5.0,
+                        help="seconds to reach the router (default 5)")
 
     i = sub.add_parser("inject", help="inject a fault")
     i.add_argument("--target", required=True)
@@ -156,10 +164,38 @@ def build_command(a: argparse.Namespace):
     return clear(fault_id=a.id, target=a.target, kind=a.kind, start_s=a.start, source="cli")
 
 
-def publish(payload: bytes, endpoint: str | None) -> None:
+USER = "fault_injector"
+
+
+def login_from_run_dir(run_dir: str | None) -> tuple[str | None, str | None]:
+    """(user, password) of the fault injector: $ARCHYTAS_ZENOH_USER/PASSWORD when set, else its
+    line of RUN/zenoh/users.txt (the launcher's per-run credentials), else (None, None)."""
+    import os
+    from pathlib import Path
+
+    if os.environ.get("ARCHYTAS_ZENOH_USER"):
+        return os.environ["ARCHYTAS_ZENOH_USER"], os.environ.get("ARCHYTAS_ZENOH_PASSWORD")
+    folder = run_dir or os.environ.get("ARCHYTAS_RUN_DIR")
+    if not folder:
+        return None, None
+    try:
+        lines = (Path(folder) / "zenoh" / "users.txt").read_text().splitlines()
+    except OSError:
+        return None, None
+    for line in lines:
+        user, sep, password = line.partition(":")
+        if sep and user == USER:
+            return user, password
+    return None, None
+
+
+def publish(payload: bytes, endpoint: str | None, run_dir: str | None = None,
+            connect_timeout_s: float = 5.0) -> None:
     from archytas.bus.zenoh_bus import open_client, reliable_publisher
 
-    session = open_client(endpoint, retries=30)
+    user, password = login_from_run_dir(run_dir)
+    session = open_client(endpoint, user=user, password=password,
+                          connect_timeout_s=connect_timeout_s)
     try:
         pub = reliable_publisher(session, keys.FAULT_CMD)
         pub.put(payload)
@@ -227,7 +263,7 @@ def cli(argv: list[str] | None = None) -> int:
     if a.dry_run:
         return EXIT_OK
     try:
-        publish(payload, a.zenoh)
+        publish(payload, a.zenoh, a.run_dir, a.connect_timeout)
     except ValueError as exc:  # endpoint not on loopback
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -129,3 +129,29 @@ def test_a_relative_constellation_path_resolves_against_the_scenario_file(tmp_pa
     sc_path.write_text(sc_path.read_text().replace('"week.alm"', '"missing.alm"'))
     with pytest.raises(ConfigError, match=r"gnss.constellation = 'missing.alm': no such file"):
         load_scenario(str(sc_path))
+
+
+def test_fault_inject_without_a_router_fails_in_time_instead_of_hanging(capsys):
+    import time
+
+    from archytas.app.launcher import free_port
+    from emulators.fault_injector import EXIT_NO_ROUTER, cli
+
+    t0 = time.monotonic()
+    rc = cli(["inject", "--target", "imu_can", "--type", "spikes", "--zenoh",
+              f"tcp/127.0.0.1:{free_port()}", "--connect-timeout", "1"])
+    # THEN exit 1 with the reason, within the timeout plus start-up (a generous 10 s)
+    assert rc == EXIT_NO_ROUTER and time.monotonic() - t0 < 10.0
+    assert "cannot reach the zenoh router" in capsys.readouterr().err
+
+
+def test_fault_injector_reads_its_login_from_the_run_folder(tmp_path, monkeypatch):
+    from emulators.fault_injector import login_from_run_dir
+
+    monkeypatch.delenv("ARCHYTAS_ZENOH_USER", raising=False)
+    creds = acl.make_credentials()
+    acl.write_router_acl(tmp_path / "zenoh", creds)
+    assert login_from_run_dir(str(tmp_path)) == ("fault_injector", creds["fault_injector"])
+    monkeypatch.setenv("ARCHYTAS_RUN_DIR", str(tmp_path))
+    assert login_from_run_dir(None) == ("fault_injector", creds["fault_injector"])
+    assert login_from_run_dir(str(tmp_path / "nowhere")) == (None, None)
