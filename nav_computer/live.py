@@ -11,6 +11,7 @@ time has been processed.
 from __future__ import annotations
 
 import gc
+import math
 import os
 import queue
 import select
@@ -20,6 +21,7 @@ import threading
 import time
 from collections import Counter
 
+from archytas.node_loop import STOPPED_BY_SIGNAL
 from nav_computer.core import NavComputer
 from nav_computer.types import ImuSample
 
@@ -174,6 +176,8 @@ class LiveNode:
                              partition=PartitionGate(self.board))
         if gnss_sources:
             self.nc.horizon.through_s = -1.0  # nothing released before the sources said how far
+        self.acks_refused: Counter[str] = Counter()
+        self.stopped: str | None = None  # why the run ended early (a stop signal)
         self.subs = self._subscribe(gnss_sources + (("imu_can",) if ctx.lockstep else ()))
         self.loop.start()
         # restarted by the launcher (process_kill): the client announces the resume ack it was
@@ -199,11 +203,18 @@ class LiveNode:
         loop = self.loop
 
         def on_ack(sample) -> None:
+            # an ack counts only for the node of its key (the router's ACL lets only that
+            # node's login publish there), never for the node its payload names
+            node = keys.ack_node(str(sample.key_expr))
             try:
                 a = Ack.decode(sample.payload.to_bytes())
             except (ValueError, KeyError, TypeError):
+                self.acks_refused["undecodable"] += 1
                 return
-            loop.enqueue("ack", (a.node, a.sim_time_s))
+            if node is None or a.node != node or not math.isfinite(a.sim_time_s):
+                self.acks_refused["identity" if a.node != node else "time"] += 1
+                return
+            loop.enqueue("ack", (node, a.sim_time_s))
 
         def direct(cb):
             # zenoh-python runs a plain Python callback on a thread of its own per subscriber,
@@ -260,6 +271,8 @@ class LiveNode:
         rep["queue_dropped"] = dict(loop.dropped)
         rep["partition_dropped"] = {"gate": loop.partition.dropped, **nc.partition_dropped}
         rep["node_faults"] = self.board.report()
+        rep["acks_refused"] = dict(self.acks_refused)
+        rep["stopped"] = self.stopped
         self.ctx.write_report(rep)
         nc.close()
         self.board.close()
@@ -287,7 +300,7 @@ def main(ctx, args=None) -> int:
     try:
         node.run()
     except KeyboardInterrupt:
-        pass
+        node.stopped = STOPPED_BY_SIGNAL
     finally:
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, signal.SIG_IGN)
@@ -295,4 +308,7 @@ def main(ctx, args=None) -> int:
     late = sum(rep["horizon"]["late"].values())
     print(f"{NODE}: done; {rep['nav_rows']} nav rows, late {late}, "
           f"rtf {rep['real_time_factor']}", flush=True)
+    if rep["write_error"]:
+        print(f"{NODE}: FAILED to record: {rep['write_error']}", file=sys.stderr, flush=True)
+        return 1
     return 0

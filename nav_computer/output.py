@@ -14,6 +14,7 @@ Numbers are written with fixed formats so that identical runs give byte-identica
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 from typing import TextIO
 
@@ -21,6 +22,7 @@ import numpy as np
 
 from archytas.contracts.nav_csv import INNOVATION_COLUMNS, NAV_COLUMNS
 from archytas.frames import WGS84_A_M, WGS84_E2, ecef_to_enu_matrix, geodetic_to_ecef
+from archytas.runio import describe_os_error
 from nav_computer.types import InnovationRecord, NavSolution
 
 
@@ -156,22 +158,50 @@ class NavOutputFiles:
         self._inn: TextIO = _open_table(self.innov_path, INNOVATION_COLUMNS, append)
         self.nav_rows = 0
         self.innovation_rows = 0
+        # the first failed write (a full disk): rows stop, navigation goes on, the report and
+        # the process's exit status say so
+        self.write_error: str | None = None
+
+    def _failed(self, path: Path, exc: OSError) -> None:
+        if self.write_error is None:
+            self.write_error = f"{path.name}: {describe_os_error(exc)}"
+            print(f"nav_computer: cannot write {self.write_error}; rows stop here",
+                  file=sys.stderr, flush=True)
 
     def write_solution(self, sol: NavSolution, flags: frozenset[str] | set[str],
                        pl=None) -> None:
-        self._nav.write(nav_row(sol, self.plane, flags, pl))
+        if self.write_error is not None:
+            return
+        try:
+            self._nav.write(nav_row(sol, self.plane, flags, pl))
+        except OSError as exc:
+            self._failed(self.nav_path, exc)
+            return
         self.nav_rows += 1
 
     def write_innovations(self, records: list[InnovationRecord]) -> None:
-        for r in records:
-            self._inn.write(innovation_row(r))
+        if self.write_error is not None:
+            return
+        try:
+            for r in records:
+                self._inn.write(innovation_row(r))
+        except OSError as exc:
+            self._failed(self.innov_path, exc)
+            return
         self.innovation_rows += len(records)
 
     def flush(self) -> None:
-        self._nav.flush()
-        self._inn.flush()
+        for fh, path in ((self._nav, self.nav_path), (self._inn, self.innov_path)):
+            try:
+                fh.flush()
+            except OSError as exc:
+                self._failed(path, exc)
 
     def close(self) -> None:
-        if not self._nav.closed:
-            self._nav.close()
-            self._inn.close()
+        for fh, path in ((self._nav, self.nav_path), (self._inn, self.innov_path)):
+            if fh.closed:
+                continue
+            try:
+                fh.close()
+            except OSError as exc:
+                self._failed(path, exc)

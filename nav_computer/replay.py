@@ -24,13 +24,13 @@ whose report shows ``late == 0`` and no parameter changes is reproduced byte for
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import fields
 from dataclasses import replace as dc_replace
 from pathlib import Path
 from typing import Any
 
+from archytas.runio import write_json_atomic
 from archytas.scenario import apply_overrides, load_scenario
 from archytas.wirelog import BASE_RTCM3, CAN_LOG, ROVER_UBX, iter_can_log
 from nav_computer.core import NavComputer
@@ -138,8 +138,7 @@ def replay_run(run_dir: Path, estimator: str, out_dir: Path | None = None,
     nc.close()
     rdir = nav_path.parent / "reports"
     rdir.mkdir(parents=True, exist_ok=True)
-    (rdir / f"nav_replay_{nc.tag}.json").write_text(
-        json.dumps(rep, indent=2, sort_keys=True, default=float))
+    write_json_atomic(rdir / f"nav_replay_{nc.tag}.json", rep)
     return nav_path
 
 

@@ -68,6 +68,7 @@ def build(nc: NavComputer) -> dict[str, Any]:
         "events": nc.events,
         "final_mode": nc.mode,
         "nav_rows": nc.files.nav_rows,
+        "write_error": nc.files.write_error,
         "innovation_rows": nc.files.innovation_rows,
         "sim_span_s": span,
         "wall_s": wall,

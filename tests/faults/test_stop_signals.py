@@ -31,6 +31,7 @@ NODES = {  # node -> (module, signal, where its report says it was stopped)
     "gps_receiver": ("emulators.gps_receiver", signal.SIGTERM, "loop_stopped"),
     "reference_station": ("emulators.reference_station", signal.SIGTERM, "loop_stopped"),
     "recorder": ("ground_station.recorder", signal.SIGINT, None),
+    "nav_computer": ("nav_computer", signal.SIGTERM, "stopped"),
 }
 
 

@@ -194,3 +194,42 @@ def test_restart_appends_after_dropping_a_cut_line(tmp_path):
     # THEN one header, the complete rows kept, the cut one gone, the new row after
     assert path.read_text().splitlines() == [",".join(NAV_COLUMNS), "1.0,2.0,3", "9.0"]
     _ = mavutil  # (the GCS side of the other tests)
+
+
+def test_a_full_disk_stops_the_rows_not_the_navigation(tmp_path):
+    """A write that fails with ENOSPC (a full disk) is reported by file and reason, the rows stop
+    there, and navigation goes on (the MAVLink output does not depend on the files).  Reference:
+    errno ENOSPC, "No space left on device" (POSIX)."""
+    import errno
+
+    sc = scenario()
+    nc = NavComputer(sc, "ekf", tmp_path / "out")
+    sim = WireSim(sc)
+    ev = sim.wires(6.0)
+    feed(nc, ev[: len(ev) // 2])
+    rows_before = nc.files.nav_rows
+    assert rows_before > 0
+
+    class FullDisk:
+        closed = False
+
+        def write(self, _text=None):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        flush = write
+
+        def close(self):
+            self.closed = True
+
+    # WHEN the disk fills up half way
+    nc.files._nav = FullDisk()
+    feed(nc, ev[len(ev) // 2:])
+    nc.finish()
+    rep = nc.report()
+    nc.close()
+    # THEN the report names the file and the reason, no row was counted after it, and the
+    # estimator kept fusing epochs
+    assert rep["write_error"] is not None and rep["write_error"].startswith("nav_ekf.csv")
+    assert "ENOSPC" in rep["write_error"] or "No space" in rep["write_error"]
+    assert rep["nav_rows"] == rows_before
+    assert rep["fusions"]["gnss_epochs_fused"] >= 5

@@ -21,6 +21,7 @@ from archytas.bus.zenoh_bus import open_client, reliable_publisher
 from archytas.clock import LockstepGate
 from archytas.contracts import keys
 from archytas.contracts.clock import Done
+from archytas.node_loop import STOPPED_BY_SIGNAL
 from nav_computer.replay import replay_run
 from tests.helpers.nav_wiresim import WireSim, scenario
 from tests.helpers.nav_wiresim import record_run_folder as _record
@@ -157,6 +158,7 @@ def test_sigterm_writes_the_report_and_keeps_the_csv(router, tmp_path):
         assert node.returncode == 0, out
         rep = json.loads((run / "reports" / "nav_computer.json").read_text())
         assert rep["wires"]["can"]["samples"] > 0
+        assert rep["stopped"] == STOPPED_BY_SIGNAL
         rows = (run / "nav_ekf.csv").read_text().count("\n") - 1
         assert rep["nav_rows"] == rows
     finally:
