@@ -52,6 +52,7 @@ class LiveLoop:
         self.bus = bus
         self.q: queue.Queue = queue.Queue(maxsize=queue_max)
         self.dropped: Counter[str] = Counter()
+        self.item_errors: Counter[str] = Counter()
         self.stop_event = threading.Event()
         self.last_can_wall = time.monotonic()
         self.imu_clock_s = -1.0  # newest imu_can lockstep ack (sim s)
@@ -101,12 +102,25 @@ class LiveLoop:
         self._reader.start()
 
     def step(self, timeout: float = 0.05) -> ImuSample | None:
-        """Process one queued item (or poll MAVLink when idle); the IMU sample it completed."""
-        nc = self.nc
+        """Process one queued item (or poll MAVLink when idle); the IMU sample it completed.
+        An item whose processing raises is counted by wire and exception (``item_errors``,
+        printed once per kind) and dropped: one datagram never ends the process."""
         try:
             kind, payload = self.q.get(timeout=timeout)
         except queue.Empty:
-            kind = None
+            kind, payload = None, None
+        try:
+            return self._process(kind, payload)
+        except Exception as exc:  # noqa: BLE001 -- counted and reported, navigation goes on
+            what = f"{kind}:{type(exc).__name__}"
+            if not self.item_errors[what]:
+                print(f"nav_computer: {kind} item failed ({what}: {exc}); counted, going on",
+                      file=sys.stderr, flush=True)
+            self.item_errors[what] += 1
+            return None
+
+    def _process(self, kind: str | None, payload) -> ImuSample | None:
+        nc = self.nc
         if kind == "can":
             self.can_processed += 1
             self.last_can_wall = time.monotonic()
@@ -269,6 +283,7 @@ class LiveNode:
             self._ack(newest - nc.start_gps_s, force=True)
         rep = nc.report()
         rep["queue_dropped"] = dict(loop.dropped)
+        rep["item_errors"] = dict(loop.item_errors)
         rep["partition_dropped"] = {"gate": loop.partition.dropped, **nc.partition_dropped}
         rep["node_faults"] = self.board.report()
         rep["acks_refused"] = dict(self.acks_refused)

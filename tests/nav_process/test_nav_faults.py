@@ -233,3 +233,35 @@ def test_a_full_disk_stops_the_rows_not_the_navigation(tmp_path):
     assert "ENOSPC" in rep["write_error"] or "No space" in rep["write_error"]
     assert rep["nav_rows"] == rows_before
     assert rep["fusions"]["gnss_epochs_fused"] >= 5
+
+
+def test_an_item_that_raises_is_counted_not_fatal(tmp_path):
+    """The live loop drops an item whose processing raises, counts it by wire and exception, and
+    goes on with the next (the launcher aborts a run whose node dies)."""
+    from nav_computer.live import LiveLoop
+
+    sc = scenario()
+    nc = NavComputer(sc, "ekf", tmp_path / "out")
+
+    class NoBus:
+        def recv(self, timeout=None):
+            return None
+
+    loop = LiveLoop(nc, NoBus())
+
+    def broken(chunk):
+        raise ZeroDivisionError("a decoder bug")
+
+    nc.on_ubx = broken
+    ev = WireSim(sc).wires(2.0)
+    # GIVEN a UBX item that makes the node raise, then the CAN samples
+    loop.enqueue("ubx", b"\xb5\x62")
+    for _, wire, payload in ev:
+        if wire == "can":
+            loop.enqueue("can", payload)
+    # WHEN the loop processes them all
+    samples = sum(loop.step(timeout=0.0) is not None for _ in range(loop.q.qsize()))
+    # THEN the bad item is counted and every IMU sample after it was still processed
+    assert loop.item_errors == {"ubx:ZeroDivisionError": 1}
+    assert samples == 400
+    nc.close()
