@@ -110,3 +110,25 @@ def local_gravity_mps2(lat_rad, alt_m):
     s2 = np.sin(lat_rad) ** 2
     g0 = 9.7803253359 * (1 + 0.00193185265241 * s2) / np.sqrt(1 - WGS84_E2 * s2)
     return g0 - 3.086e-6 * alt_m
+
+
+class TangentPlane:
+    """ECEF <-> ENU at one origin (seed eq. 2.11-2.14), the rotation computed once.  Positions
+    and vectors may be one (3,) or a stack (n, 3): rows are vectors (``v @ R'`` is ``R v``)."""
+
+    def __init__(self, lat_rad: float, lon_rad: float, alt_m: float) -> None:
+        self.lat_rad, self.lon_rad, self.alt_m = lat_rad, lon_rad, alt_m
+        self.origin_ecef_m = geodetic_to_ecef(lat_rad, lon_rad, alt_m)
+        self.r_enu_ecef = ecef_to_enu_matrix(lat_rad, lon_rad)
+
+    def pos_enu(self, pos_ecef_m: np.ndarray) -> np.ndarray:
+        return (np.asarray(pos_ecef_m, float) - self.origin_ecef_m) @ self.r_enu_ecef.T  # 2.12
+
+    def vec_enu(self, v_ecef: np.ndarray) -> np.ndarray:
+        return np.asarray(v_ecef, float) @ self.r_enu_ecef.T
+
+    def pos_ecef(self, pos_enu_m: np.ndarray) -> np.ndarray:
+        return self.origin_ecef_m + np.asarray(pos_enu_m, float) @ self.r_enu_ecef  # eq. 2.14
+
+    def vec_ecef(self, v_enu: np.ndarray) -> np.ndarray:
+        return np.asarray(v_enu, float) @ self.r_enu_ecef

@@ -21,7 +21,7 @@ from typing import TextIO
 import numpy as np
 
 from archytas.contracts.nav_csv import INNOVATION_COLUMNS, NAV_COLUMNS
-from archytas.frames import WGS84_A_M, WGS84_E2, ecef_to_enu_matrix, geodetic_to_ecef
+from archytas.frames import WGS84_A_M, WGS84_E2, TangentPlane
 from archytas.runio import describe_os_error
 from nav_computer.types import InnovationRecord, NavSolution
 
@@ -54,24 +54,6 @@ def ecef_to_geodetic_scalar(x_m: float, y_m: float, z_m: float) -> tuple[float, 
     s = math.sin(lat)
     n = a / math.sqrt(1.0 - e2 * s * s)
     return lat, lon, rho * math.cos(lat) + z_m * s - a * a / n  # eq. 2.10
-
-
-class TangentPlane:
-    """ECEF <-> ENU at the scenario origin (seed eq. 2.11-2.14), the rotation computed once."""
-
-    def __init__(self, lat_rad: float, lon_rad: float, alt_m: float):
-        self.lat_rad, self.lon_rad, self.alt_m = lat_rad, lon_rad, alt_m
-        self.origin_ecef_m = geodetic_to_ecef(lat_rad, lon_rad, alt_m)
-        self.r_enu_ecef = ecef_to_enu_matrix(lat_rad, lon_rad)
-
-    def pos_enu(self, pos_ecef_m: np.ndarray) -> np.ndarray:
-        return self.r_enu_ecef @ (np.asarray(pos_ecef_m, float) - self.origin_ecef_m)  # eq. 2.12
-
-    def vec_enu(self, v_ecef: np.ndarray) -> np.ndarray:
-        return self.r_enu_ecef @ np.asarray(v_ecef, float)
-
-    def pos_ecef(self, pos_enu_m: np.ndarray) -> np.ndarray:
-        return self.origin_ecef_m + self.r_enu_ecef.T @ np.asarray(pos_enu_m, float)  # eq. 2.14
 
 
 _NAV_FORMATS = (".6f", ".9f", ".9f", ".4f", ".4f", ".4f", ".4f", ".4f", ".4f", ".4f", ".6f", ".6f",

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from archytas.frames import ecef_to_enu_matrix, geodetic_to_ecef
+from archytas.frames import TangentPlane
 from nav_computer.estimators.hatch import L1_WAVELENGTH_M
 from nav_computer.types import GnssEpoch
 
@@ -35,48 +35,30 @@ class EpochSats:
                          self.pr_m[idx], self.sigma_m[idx], rr, sc)
 
 
-class Tangent:
-    """ECEF <-> the ENU tangent plane of the scenario origin (seed eq. 2.11-2.14)."""
-
-    def __init__(self, lat_rad: float, lon_rad: float, alt_m: float) -> None:
-        self.lat_rad, self.lon_rad, self.alt_m = lat_rad, lon_rad, alt_m
-        self.r_enu_ecef = ecef_to_enu_matrix(lat_rad, lon_rad)
-        self.origin_ecef_m = geodetic_to_ecef(lat_rad, lon_rad, alt_m)
-
-    def to_enu(self, pos_ecef_m: np.ndarray) -> np.ndarray:
-        return (np.asarray(pos_ecef_m) - self.origin_ecef_m) @ self.r_enu_ecef.T
-
-    def vec_to_enu(self, v_ecef: np.ndarray) -> np.ndarray:
-        return np.asarray(v_ecef) @ self.r_enu_ecef.T
-
-    def to_ecef(self, pos_enu_m: np.ndarray) -> np.ndarray:
-        return self.origin_ecef_m + np.asarray(pos_enu_m) @ self.r_enu_ecef
-
-    def vec_to_ecef(self, v_enu: np.ndarray) -> np.ndarray:
-        return np.asarray(v_enu) @ self.r_enu_ecef
-
-    def epoch_sats(self, epoch: GnssEpoch, use_smoothed: bool, sigma_floor_m: float) -> EpochSats:
-        sats = epoch.sats
-        if not sats:
-            z = np.zeros((0, 3))
-            return EpochSats((), z, z, np.zeros(0), np.zeros(0))
-        pos = self.to_enu(np.array([s.sat_pos_ecef_m for s in sats], dtype=float))
-        vel = self.vec_to_enu(np.array([s.sat_vel_ecef_mps for s in sats], dtype=float))
-        pr = np.array(
-            [
-                s.smoothed_pseudorange_m
-                if (use_smoothed and s.smoothed_pseudorange_m is not None)
-                else s.pseudorange_m
-                for s in sats
-            ],
-            dtype=float,
-        )
-        sig = np.maximum(np.array([s.sigma_m for s in sats], dtype=float), sigma_floor_m)
-        # u-blox doMes: + for an approaching satellite, so range rate = -lambda x Doppler
-        rr = np.array([-L1_WAVELENGTH_M * s.doppler_hz if s.doppler_hz is not None else np.nan
-                       for s in sats], dtype=float)
-        sc = np.minimum(np.array([s.sigma_correlated_m for s in sats], dtype=float), sig)
-        return EpochSats(tuple(s.prn for s in sats), pos, vel, pr, sig, rr, sc)
+def epoch_sats(plane: TangentPlane, epoch: GnssEpoch, use_smoothed: bool,
+               sigma_floor_m: float) -> EpochSats:
+    """One epoch's satellites in the plane's ENU, as the filters use them."""
+    sats = epoch.sats
+    if not sats:
+        z = np.zeros((0, 3))
+        return EpochSats((), z, z, np.zeros(0), np.zeros(0))
+    pos = plane.pos_enu(np.array([s.sat_pos_ecef_m for s in sats], dtype=float))
+    vel = plane.vec_enu(np.array([s.sat_vel_ecef_mps for s in sats], dtype=float))
+    pr = np.array(
+        [
+            s.smoothed_pseudorange_m
+            if (use_smoothed and s.smoothed_pseudorange_m is not None)
+            else s.pseudorange_m
+            for s in sats
+        ],
+        dtype=float,
+    )
+    sig = np.maximum(np.array([s.sigma_m for s in sats], dtype=float), sigma_floor_m)
+    # u-blox doMes: + for an approaching satellite, so range rate = -lambda x Doppler
+    rr = np.array([-L1_WAVELENGTH_M * s.doppler_hz if s.doppler_hz is not None else np.nan
+                   for s in sats], dtype=float)
+    sc = np.minimum(np.array([s.sigma_correlated_m for s in sats], dtype=float), sig)
+    return EpochSats(tuple(s.prn for s in sats), pos, vel, pr, sig, rr, sc)
 
 
 def consider_position_cov(los: np.ndarray, sigma_m: np.ndarray,

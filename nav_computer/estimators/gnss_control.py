@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from archytas.frames import TangentPlane
 from nav_computer.estimators.checks import (
     CoastMonitor,
     ConsistencyMonitor,
@@ -38,9 +39,9 @@ from nav_computer.estimators.config import EstimatorConfig
 from nav_computer.estimators.geometry import (
     DopplerFix,
     EpochSats,
-    Tangent,
     design_matrix,
     doppler_fix,
+    epoch_sats,
     ranges_los,
     snapshot_fix,
 )
@@ -82,7 +83,7 @@ class TwoEpochInit:
 
 
 class GnssControl:
-    def __init__(self, cfg: EstimatorConfig, tangent: Tangent) -> None:
+    def __init__(self, cfg: EstimatorConfig, tangent: TangentPlane) -> None:
         self.cfg = cfg
         self.tangent = tangent
         self.exclusions = ExclusionList(cfg.exclusion_hold_s)
@@ -137,7 +138,7 @@ class GnssControl:
         if self.correction_mode_changed:
             self._trend_restart(epoch.t_s)
         self.differential = epoch.differential
-        sats = self.tangent.epoch_sats(epoch, self.cfg.use_carrier_smoothing,
+        sats = epoch_sats(self.tangent, epoch, self.cfg.use_carrier_smoothing,
                                        self.cfg.pr_sigma_floor_m)
         keep = [i for i, p in enumerate(sats.prns) if not self.exclusions.is_excluded(p, epoch.t_s)]
         excluded = self.exclusions.excluded(epoch.t_s)

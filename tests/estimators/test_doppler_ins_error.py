@@ -7,8 +7,9 @@ velocity error grow by b T per epoch; a spoofer's velocity offset is a step)."""
 
 import numpy as np
 
+from archytas.frames import TangentPlane
 from nav_computer.estimators.config import EstimatorConfig
-from nav_computer.estimators.geometry import EpochSats, Tangent, doppler_fix
+from nav_computer.estimators.geometry import EpochSats, doppler_fix
 from nav_computer.estimators.gnss_control import GnssControl
 
 
@@ -40,7 +41,7 @@ def test_ramp_is_an_ins_error_and_a_step_is_not():
     v = np.array([30.0, 0.0, 0.0])
     p_vv = np.eye(3) * 0.01**2
     for kind, offsets in (("ramp", [0.0, 0.5, 1.0]), ("step", [0.0, 0.5, 0.5])):
-        ctl = GnssControl(cfg, Tangent(0.6, -2.1, 40.0))
+        ctl = GnssControl(cfg, TangentPlane(0.6, -2.1, 40.0))
         verdicts = []
         for k, off in enumerate(offsets):
             # the INS velocity is off by `off` m/s east (ramp: a 0.5 m/s^2 bias, 1 Hz epochs;

@@ -54,7 +54,7 @@ def test_position_jump_flagged_not_blamed_on_satellites_then_reset_to_gnss():
     base = simulate(SimConfig(seed=6, duration_s=40, imu_rate_hz=100))
 
     def jumped(k, s):
-        sat = base.tangent.to_enu(s.sat_pos_ecef_m)
+        sat = base.tangent.pos_enu(s.sat_pos_ecef_m)
         ant = base.pos_enu_m[k]
         d = np.linalg.norm(sat - (ant + off)) - np.linalg.norm(sat - ant)
         return dataclasses.replace(s, pseudorange_m=s.pseudorange_m + float(d))

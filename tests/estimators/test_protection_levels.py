@@ -219,7 +219,7 @@ def _run_with_levels(name: str, run, limits, every: int = 10):
                 continue
             pl = mon.levels(imu.t_s, sol.pos_cov_enu_m2)
             on = any(c.on for c in alarm.update(pl))
-            err = run.tangent.to_enu(sol.pos_ecef_m) - run.pos_enu_m[k]
+            err = run.tangent.pos_enu(sol.pos_ecef_m) - run.pos_enu_m[k]
             rows.append((run.t_rel_s[k], math.hypot(err[0], err[1]), abs(err[2]), pl.hpl_m,
                          pl.vpl_m, on, sol.sats_excluded))
     return rows, touched

@@ -174,7 +174,7 @@ def test_up_enables_the_bridge_and_cli_can_turn_it_off(monkeypatch, tmp_path):
 
     seen = {}
 
-    def fake_prepare(scenario, out_dir, overrides, default_mode=None):
+    def fake_prepare(scenario, out_dir, overrides, default_mode=None, force=False):
         seen.update(overrides)
         raise ConfigError("stop here")
 

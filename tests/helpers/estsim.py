@@ -17,8 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from archytas.frames import C_MPS
-from nav_computer.estimators.geometry import Tangent
+from archytas.frames import C_MPS, TangentPlane
 from nav_computer.estimators.hatch import L1_WAVELENGTH_M
 from nav_computer.ins.earth import LocalLevelEarth
 from nav_computer.ins.seed_ins import dcm_body_to_enu
@@ -65,7 +64,7 @@ class SimRun:
     pos_enu_m: np.ndarray
     vel_enu_mps: np.ndarray
     euler_rad: np.ndarray
-    tangent: Tangent = field(repr=False)
+    tangent: TangentPlane = field(repr=False)
 
 
 def _kinematics(t: np.ndarray, cfg: SimConfig):
@@ -94,7 +93,7 @@ def _euler(t: np.ndarray, cfg: SimConfig, g0: float) -> np.ndarray:
 def simulate(cfg: SimConfig) -> SimRun:
     rng = np.random.default_rng(cfg.seed)
     lat0, lon0, alt0 = ORIGIN
-    tangent = Tangent(lat0, lon0, alt0)
+    tangent = TangentPlane(lat0, lon0, alt0)
     earth = LocalLevelEarth(lat0, lon0, alt0)
     gravity = earth.gravity_fn()
     g0 = earth.g0_mps2
@@ -174,8 +173,8 @@ def simulate(cfg: SimConfig) -> SimRun:
             obs.append(
                 SatObservation(
                     prns[i],
-                    tangent.to_ecef(s_enu),
-                    tangent.vec_to_ecef(sat_v[i]),
+                    tangent.pos_ecef(s_enu),
+                    tangent.vec_ecef(sat_v[i]),
                     pr,
                     cfg.pr_sigma_m,
                     float(el[i]),
@@ -208,8 +207,8 @@ def run_estimator(est, run: SimRun, every: int = 20) -> RunResult:
         if k % every == 0:
             sol = est.solution()
             ts.append(run.t_rel_s[k])
-            errs.append(run.tangent.to_enu(sol.pos_ecef_m) - run.pos_enu_m[k])
-            verrs.append(run.tangent.vec_to_enu(sol.vel_ecef_mps) - run.vel_enu_mps[k])
+            errs.append(run.tangent.pos_enu(sol.pos_ecef_m) - run.pos_enu_m[k])
+            verrs.append(run.tangent.vec_enu(sol.vel_ecef_mps) - run.vel_enu_mps[k])
             covs.append(sol.pos_cov_enu_m2)
             vcovs.append(sol.vel_cov_enu_m2ps2)
             flags.append(sol.flags)

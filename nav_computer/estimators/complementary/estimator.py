@@ -42,13 +42,12 @@ from functools import lru_cache
 
 import numpy as np
 
-from archytas.frames import C_MPS
+from archytas.frames import C_MPS, TangentPlane
 from nav_computer.estimators.checks import test_ratio
 from nav_computer.estimators.complementary import design as cd
 from nav_computer.estimators.config import SEED_RW_DIAG, EstimatorConfig
 from nav_computer.estimators.geometry import (
     EpochSats,
-    Tangent,
     best_subset,
     consider_position_cov,
     ranges_los,
@@ -126,7 +125,7 @@ class ComplementaryEstimator:
     def __init__(self, config: EstimatorConfig, origin_lat_rad: float, origin_lon_rad: float,
                  origin_alt_m: float) -> None:
         self.cfg = config
-        self.tangent = Tangent(origin_lat_rad, origin_lon_rad, origin_alt_m)
+        self.tangent = TangentPlane(origin_lat_rad, origin_lon_rad, origin_alt_m)
         self._gravity = LocalLevelEarth(origin_lat_rad, origin_lon_rad, origin_alt_m).gravity_fn()
         self.ins = SeedStrapdown(config.ins_crossover_radps)
         self.control = GnssControl(config, self.tangent)
@@ -406,8 +405,8 @@ class ComplementaryEstimator:
         vel_cg = xe[cd.IDX_VEL] - c @ np.cross(self._w_body, lever)
         return NavSolution(
             t_s=t,
-            pos_ecef_m=self.tangent.to_ecef(pos_cg),
-            vel_ecef_mps=self.tangent.vec_to_ecef(vel_cg),
+            pos_ecef_m=self.tangent.pos_ecef(pos_cg),
+            vel_ecef_mps=self.tangent.vec_ecef(vel_cg),
             roll_rad=ang.roll_rad,
             pitch_rad=ang.pitch_rad,
             yaw_rad=ang.yaw_rad,

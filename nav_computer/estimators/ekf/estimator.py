@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from archytas.frames import TangentPlane
 from nav_computer.estimators.config import EstimatorConfig
 from nav_computer.estimators.ekf.fuse import (
     doppler_records,
@@ -27,7 +28,6 @@ from nav_computer.estimators.ekf.fuse import (
 )
 from nav_computer.estimators.ekf.predict import BA, BG, CLK, DRF, P_, TH, V_, CovariancePredictor, N
 from nav_computer.estimators.geometry import (
-    Tangent,
     consider_position_cov,
     doppler_velocity,
     ranges_los,
@@ -61,7 +61,7 @@ class EkfEstimator:
     def __init__(self, config: EstimatorConfig, origin_lat_rad: float, origin_lon_rad: float,
                  origin_alt_m: float) -> None:
         self.cfg = config
-        self.tangent = Tangent(origin_lat_rad, origin_lon_rad, origin_alt_m)
+        self.tangent = TangentPlane(origin_lat_rad, origin_lon_rad, origin_alt_m)
         earth = LocalLevelEarth(origin_lat_rad, origin_lon_rad, origin_alt_m)
         self.ins = QuaternionStrapdown(earth)
         self.cov = CovariancePredictor(config, earth.omega_ie_enu_radps)
@@ -326,8 +326,8 @@ class EkfEstimator:
             pv = p[V_, V_]
         return NavSolution(
             t_s=t,
-            pos_ecef_m=self.tangent.to_ecef(np.array(self.ins.pos_enu_m)),
-            vel_ecef_mps=self.tangent.vec_to_ecef(np.array(self.ins.vel_enu_mps)),
+            pos_ecef_m=self.tangent.pos_ecef(np.array(self.ins.pos_enu_m)),
+            vel_ecef_mps=self.tangent.vec_ecef(np.array(self.ins.vel_enu_mps)),
             roll_rad=roll,
             pitch_rad=pitch,
             yaw_rad=yaw,
