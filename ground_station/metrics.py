@@ -33,7 +33,7 @@ REQUIREMENTS: tuple[Requirement, ...] = (
     Requirement("CAT I", 16.0, 4.0, 40.0, 10.0, "ICAO Annex 10 Vol I Table 3.7.2.4-1",
                 "vertical accuracy 6.0 m to 4.0 m and VAL 35 m to 10 m: the strict ends are used"),
     Requirement("CAT II/III", 6.9, 2.0, 17.0, 10.0,
-                "GBAS GAST D as quoted in issue 6 (Annex 10 Vol I Att. D; RTCA DO-253D)",
+                "GBAS GAST D (Annex 10 Vol I Att. D; RTCA DO-253D)",
                 "lateral accuracy at the 200 ft decision height"),
 )
 

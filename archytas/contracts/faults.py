@@ -10,7 +10,7 @@ which the receiving node processes the command), ``duration_s`` (0 = until clear
 The kinds borrow MAVLink's ``FAILURE_TYPE`` vocabulary where it fits (``off``, ``stuck``,
 ``garbage``, ``slow``, ``delayed``, ``intermittent``; MAVLink's ``wrong`` maps onto the specific
 kinds ``spoofing`` / ``accel_bias_step`` / ``gyro_bias_step``), plus the specific kinds of the
-issue-7 catalogue.
+fault catalogue (docs/faults.md).
 
 Command JSON, version 1 (UTF-8, one command per Zenoh sample, at most ``MAX_COMMAND_BYTES``)::
 

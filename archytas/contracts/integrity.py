@@ -12,7 +12,7 @@ computer (availability, alarm) and the ground station (Stanford diagram) read.
 
 The default is ``GBAS-CAT-I``: the bench flies a precision approach to a runway with a
 differential reference station nearby, which is GBAS's case, and its 10 m VAL is the limit the
-project's goal is stated against (issue 12: VPL <= 10 m for 99.9 % of the approach).
+project's goal is stated against (VPL <= 10 m for 99.9 % of the approach).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Signal faults inside a GNSS receiver (issue 7, phase 2): the bridge between a node's
+"""Signal faults inside a GNSS receiver : the bridge between a node's
 ``FaultBoard`` and ``Receiver.epoch``.
 
 ``Receiver.attach_faults(board, rng)`` installs a ``ReceiverFaults``; the receiver then asks it,

@@ -31,7 +31,7 @@ The receiver's own fix (NAV-PVT) is an iterated least-squares solution of eq. 2.
 broadcast (quantized) ephemeris, with the broadcast ionosphere model and Black's troposphere
 removed (the seed's "correct Pseudoranges" block), and a Doppler velocity solution.
 
-Faults (issue 7; ``attach_faults(board, rng)``, ``archytas.gnss.fault_model``; docs/faults.md):
+Faults (``attach_faults(board, rng)``, ``archytas.gnss.fault_model``; docs/faults.md):
 with F the fault terms of the epoch,
 
     pr  = rho(x + dx_spoof) + c (b_r + dt_jump - dt_sv) + k_storm (I + F_grad) + T + SA_on

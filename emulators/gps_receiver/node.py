@@ -13,7 +13,7 @@ RXM-RAWX prStdev / cpStdev are per measurement: the receiver's own sigma estimat
 measured C/N0 (``Measurement.pr_sigma_m`` / ``cp_sigma_cycles``), quantized to the message's
 scale.  AID-HUI carries the broadcast ionosphere coefficients, never the truth's.
 
-Faults (issue 7, docs/faults.md): ``RoverEmulator`` owns a ``FaultBoard("gps_receiver")``;
+Faults (docs/faults.md): ``RoverEmulator`` owns a ``FaultBoard("gps_receiver")``;
 signal faults act inside the receiver (``Receiver.attach_faults``: satellite clock, bad
 broadcast ephemeris in its own fix, sky mask following heading and bank from truth, SA,
 ionospheric storm, multipath burst, receiver clock jump, spoofing, stuck, off = loss of lock),

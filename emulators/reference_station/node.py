@@ -20,7 +20,7 @@ Latency: frames leave ``scenario.gnss.correction_latency_s`` (default 1 s) after
 the station's processing plus the datalink (RTCA DO-253 budgets GBAS message latency in
 fractions of a second; RTCM over NTRIP/radio is typically 1-2 s), so corrections have an age.
 
-Faults (issue 7, docs/faults.md): ``StationEmulator`` owns a ``FaultBoard("reference_station")``;
+Faults (docs/faults.md): ``StationEmulator`` owns a ``FaultBoard("reference_station")``;
 signal faults act inside the receiver (``Receiver.attach_faults``), ``bad_ephemeris`` on the
 1019 it re-broadcasts (a new IODE at fault start and end, so it is sent at once),
 ``wrong_station_position`` on the ARP of the 1005 (sent at once when the announced ARP changes),
