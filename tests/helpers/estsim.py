@@ -53,6 +53,7 @@ class SimConfig:
     # range-rate noise 1-sigma of a Doppler on every satellite (None: no Doppler); the antenna
     # velocity is the CG's (exact with a zero lever arm)
     doppler_sigma_mps: float | None = None
+    clock_jump: tuple[float, float] | None = None  # (since start, metres): a receiver clock step
 
 
 @dataclass
@@ -163,6 +164,8 @@ def simulate(cfg: SimConfig) -> SimRun:
         for i in range(cfg.n_sats):
             s_enu = sat0[i] + sat_v[i] * tk
             pr = float(np.linalg.norm(s_enu - ant[k]) + clk + noise[i])
+            if cfg.clock_jump is not None and tk >= cfg.clock_jump[0]:
+                pr += cfg.clock_jump[1]
             if cfg.step_prn == prns[i] and tk >= cfg.step_t_s:
                 pr += cfg.step_m
             dop_hz = None

@@ -57,6 +57,9 @@ from nav_computer.ins.earth import LocalLevelEarth
 from nav_computer.ins.seed_ins import SeedStrapdown, dcm_body_to_enu, inertial_accel_enu
 from nav_computer.types import GnssEpoch, ImuSample, InnovationRecord, NavSolution
 
+# (position ENU, clock): the order of the snapshot fix's states (checks.position_consistency)
+_POS_CLK = [cd.IDX_POS.start, cd.IDX_POS.start + 1, cd.IDX_POS.start + 2, cd.IDX_CLK]
+
 
 @dataclass
 class _Design:
@@ -147,6 +150,7 @@ class ComplementaryEstimator:
                    C_MPS**2 * config.clock_s2_per_s)
         self._sats_used: tuple[int, ...] = ()
         self.redesigns = 0
+        self.clock_resets = 0
         self._w_body = np.zeros(3)  # the last gyro rate (lever-arm velocity)
         self._consider = np.zeros((3, 3))  # correlated ranging errors (geometry.consider_position_cov)
 
@@ -249,6 +253,10 @@ class ComplementaryEstimator:
                 self._start(fix)
             return []
         self._fold()
+        # the integrity stage both filters share (gnss_control), where it applies to this one:
+        # a receiver clock jump first (every pseudorange stepped alike), then RAIM
+        if self._reset_clock_on_jump(t, sats, self._covariance_at(t)):
+            self.clock_resets += 1
         p_now = self._covariance_at(t)
         x = self._x
         sats = self.control.raim(t, sats, x[cd.IDX_POS], x[cd.IDX_CLK])
@@ -298,6 +306,37 @@ class ComplementaryEstimator:
         self.control.coast.fused(t)
         self.control.consistency.add_epoch(sum(dz[i] ** 2 / s_all[i] for i in used), len(used))
         return records
+
+    def _reset_clock_on_jump(self, t: float, sats: EpochSats, p_now: np.ndarray) -> bool:
+        """A receiver clock jump (``GnssControl.clock_jump``: the snapshot fix's clock part
+        significant alone, at the prior): the clock state moves by it, its covariance restarts
+        at twice the fix's clock variance, uncorrelated with the rest (as the EKF does).
+        Without it a 1 ms step (300 km on every range) fails every innovation gate: measured on
+        the estimator simulator, the filter coasted from then on, 488 m off after 30 s."""
+        pos = self._x[cd.IDX_POS]
+        rng, _ = ranges_los(pos, sats.pos_enu_m)
+        prefit = sats.pr_m - rng - self._x[cd.IDX_CLK]
+        # the seed's design reports a covariance from its fixed gains, not one it estimates, so a
+        # clock test against it fires on SA-sized common errors too (measured: 2 resets in 60 s
+        # of the thesis half-doublet, V95 11.4 -> 13.3 m); a jump is reset only when it would
+        # otherwise fail this filter's own innovation gate on most satellites
+        _, los = ranges_los(pos, sats.pos_enu_m)
+        c = np.zeros((len(sats.prns), cd.N_STATES))
+        c[:, cd.IDX_CLK] = 1.0
+        c[:, cd.IDX_POS] = -los
+        s_all = np.einsum("ij,jk,ik->i", c, p_now, c) + sats.sigma_m**2
+        gated = prefit**2 > self.cfg.gate_sigma**2 * s_all
+        if 2 * int(gated.sum()) < len(sats.prns):
+            return False
+        jump = self.control.clock_jump(t, sats, pos, prefit, p_now[np.ix_(_POS_CLK, _POS_CLK)])
+        if jump is None:
+            return False
+        k = cd.IDX_CLK
+        self._x[k] += float(jump.dx[3])
+        self._p[k, :] = 0.0
+        self._p[:, k] = 0.0
+        self._p[k, k] = 2.0 * float(jump.fix_cov[3, 3])
+        return True
 
     def _start(self, fix) -> None:
         x = self._x
