@@ -82,6 +82,25 @@ class TwoEpochInit:
                           (fix.clock_m - c0) / dt, fix.cov)
 
 
+@dataclass(frozen=True)
+class PositionCheck:
+    """The GNSS-vs-INS decision of one epoch (``GnssControl.check_position``)."""
+
+    sats: EpochSats  # the satellites left (one named by solution separation is dropped)
+    prefit_m: np.ndarray  # their z - h(prior)
+    consistency: PositionConsistency | None  # None: too few satellites to judge
+    fuse: bool  # False: the epoch disagrees with the INS (``reset_due`` says when to reset)
+
+
+@dataclass(frozen=True)
+class DopplerCheck:
+    """The Doppler velocity of one epoch against the INS (``GnssControl.doppler``)."""
+
+    fix: DopplerFix | None  # None: no usable fix
+    innovation_mps: np.ndarray | None  # fix - prior, when the fix is to be fused
+    ins_error: bool  # the disagreement grows: the INS is wrong (its covariance to be raised)
+
+
 class GnssControl:
     def __init__(self, cfg: EstimatorConfig, tangent: TangentPlane) -> None:
         self.cfg = cfg
@@ -187,22 +206,22 @@ class GnssControl:
         return None
 
     def doppler(self, t_s: float, sats: EpochSats, ant_enu_m: np.ndarray, v_ant_prior: np.ndarray,
-                p_vv: np.ndarray) -> tuple[DopplerFix | None, np.ndarray | None, bool]:
-        """The Doppler velocity fix against the prior: (fix, innovation, INS error?).  The fix
+                p_vv: np.ndarray) -> DopplerCheck:
+        """The Doppler velocity fix against the prior.  The fix
         is fused when consistent with the prior (chi-square(3) at P_fa); when not, the INS
         velocity is judged wrong (an IMU bias step: the error GROWS epoch to epoch) when the
         disagreement grew significantly since the previous epoch -- a GNSS velocity step (a
         spoofer's onset) is a step, constant from one epoch to the next, and is not fused.
-        Returns innovation None when the fix must not be fused."""
+        The innovation is None when the fix must not be fused."""
         if not self.cfg.use_doppler:
-            return None, None, False
+            return DopplerCheck(None, None, False)
         fix = doppler_fix(sats, ant_enu_m, self.cfg.doppler_sigma_mps, self.cfg.raim_p_false_alarm)
         last = self._dv_last
         if fix is not None and fix.variance_factor > DOPPLER_MAX_VARIANCE_FACTOR:
             fix = None  # range rates noisier than modelled (SA dither): not a velocity to trust
         if fix is None:
             self._dv_last = None
-            return None, None, False
+            return DopplerCheck(None, None, False)
         dv = fix.vel_enu_mps - v_ant_prior
         thr = chi2_threshold(3, self.cfg.raim_p_false_alarm)
         try:
@@ -211,11 +230,11 @@ class GnssControl:
             nis = 0.0
         self._dv_last = (t_s, dv, fix.cov, nis > thr)
         if nis <= thr:
-            return fix, dv, False
+            return DopplerCheck(fix, dv, False)
         # a step (GNSS) and a ramp (INS) look alike at their first epoch: judged at the second
         # consecutive inconsistent epoch, on the change between the two
         if last is None or not last[3] or t_s - last[0] > 1.5 * self.epoch_interval_s:
-            return fix, None, False
+            return DopplerCheck(fix, None, False)
         d = dv - last[1]
         # the change of the disagreement: both fixes' noise + the INS velocity noise over 1 s
         c = fix.cov + last[2] + np.eye(3) * (self.cfg.doppler_sigma_mps**2)
@@ -224,8 +243,8 @@ class GnssControl:
             if not self._recent(self.last_ins_error_t_s, t_s):
                 self.ins_errors += 1
             self.last_ins_error_t_s = t_s
-            return fix, dv, True
-        return fix, None, False
+            return DopplerCheck(fix, dv, True)
+        return DopplerCheck(fix, None, False)
 
     def ins_error_active(self, t_s: float) -> bool:
         t = self.last_ins_error_t_s
@@ -233,12 +252,12 @@ class GnssControl:
 
     def check_position(self, t_s: float, sats: EpochSats, ant_enu_m: np.ndarray,
                        prefit_m: np.ndarray, prior_cov4: np.ndarray
-                       ) -> tuple[EpochSats, np.ndarray, PositionConsistency | None, bool]:
-        """Step 3: (sats, prefit, the consistency, fuse?) -- a single bad satellite named by
-        solution separation is excluded and dropped; a disagreement of the whole epoch is not
-        fused, and ``reset_due`` tells when to reset to GNSS."""
+                       ) -> PositionCheck:
+        """Step 3: a single bad satellite named by solution separation is excluded and dropped;
+        a disagreement of the whole epoch is not fused, and ``reset_due`` tells when to reset to
+        GNSS."""
         if len(sats.prns) < 4:
-            return sats, prefit_m, None, True
+            return PositionCheck(sats, prefit_m, None, True)
         _, los = ranges_los(ant_enu_m, sats.pos_enu_m)
         g = design_matrix(los)
         p_fa = self.cfg.raim_p_false_alarm
@@ -252,16 +271,16 @@ class GnssControl:
             self.inconsistent_since_t_s = None
             self.trend.clear()
             self.pos_inflate_m = np.asarray(pc.dx[:3], float)
-            return sats, prefit_m, pc, True
+            return PositionCheck(sats, prefit_m, pc, True)
         if pc is not None and self.reset_due(t_s):
             # disagreed for the timeout: reset now, even if the grown prior would now accept the
             # offset (fusing a jump through coasting correlations would throw the velocity)
-            return sats, prefit_m, pc, False
+            return PositionCheck(sats, prefit_m, pc, False)
         if pc is None or pc.pos_consistent:
             self.inconsistent_since_t_s = None
             if pc is not None:
                 self._trend(t_s, pc, prior_cov4)
-            return sats, prefit_m, pc, True
+            return PositionCheck(sats, prefit_m, pc, True)
         self.trend.clear()
         bad = solution_separation(g, prefit_m, sats.sigma_m, prior_cov4, p_fa)
         if bad is not None and len(sats.prns) - 1 >= max(4, self.cfg.min_sats):
@@ -269,12 +288,12 @@ class GnssControl:
             keep = [i for i in range(len(sats.prns)) if i != bad]
             self.inconsistent_since_t_s = None
             sats, prefit_m = sats.take(keep), prefit_m[keep]
-            return sats, prefit_m, position_consistency(g[keep], prefit_m, sats.sigma_m,
-                                                        prior_cov4, p_fa), True
+            return PositionCheck(sats, prefit_m, position_consistency(
+                g[keep], prefit_m, sats.sigma_m, prior_cov4, p_fa), True)
         self.inconsistent_epochs += 1
         if self.inconsistent_since_t_s is None:
             self.inconsistent_since_t_s = t_s
-        return sats, prefit_m, pc, False
+        return PositionCheck(sats, prefit_m, pc, False)
 
     def _trend_restart(self, t_s: float) -> None:
         """A change the state has to settle from (satellite set, standalone <-> DGPS, a clock or

@@ -46,7 +46,8 @@ def test_ramp_is_an_ins_error_and_a_step_is_not():
         for k, off in enumerate(offsets):
             # the INS velocity is off by `off` m/s east (ramp: a 0.5 m/s^2 bias, 1 Hz epochs;
             # step: the GNSS velocity offset of a spoofer's onset)
-            _, dv, ins = ctl.doppler(float(k), _sats(v, seed=k), np.zeros(3), v - [off, 0, 0], p_vv)
+            chk = ctl.doppler(float(k), _sats(v, seed=k), np.zeros(3), v - [off, 0, 0], p_vv)
+            dv, ins = chk.innovation_mps, chk.ins_error
             verdicts.append((dv is not None, ins))
         assert verdicts[0] == (True, False)  # consistent: fused
         assert verdicts[1] == (False, False)  # first disagreement: ambiguous, not fused

@@ -153,12 +153,14 @@ class EkfEstimator:
         # so that neither RAIM nor the position test blames the satellites for it
         v_ant = np.array(self.ins.vel_enu_mps) + c @ np.cross(np.array(self._w_body),
                                                               self.lever_body_m)
-        dop, dv, ins_error = ctl.doppler(t, sats, ant, v_ant, self.p[V_, V_])
+        dchk = ctl.doppler(t, sats, ant, v_ant, self.p[V_, V_])
+        dop, dv, ins_error = dchk.fix, dchk.innovation_mps, dchk.ins_error
         if ins_error and dv is not None:  # ins_error implies a Doppler fix
             self._inflate_ins(dv, ctl.epoch_interval_s)
         sats = ctl.raim(t, sats, ant, self.clock_m)
-        sats, residual, pc, fuse = ctl.check_position(t, sats, ant, self._prefit(ant, sats),
+        pchk = ctl.check_position(t, sats, ant, self._prefit(ant, sats),
                                                       self.p[np.ix_(_B4, _B4)])
+        sats, residual, pc, fuse = pchk.sats, pchk.prefit_m, pchk.consistency, pchk.fuse
         if fuse and ctl.pos_inflate_m is not None:
             d = ctl.pos_inflate_m
             self.p[P_, P_] += np.eye(3) * float(d @ d)
