@@ -15,9 +15,12 @@ yaw 0.1 rad 1-sigma); position, velocity, clock from two snapshot fixes (``gnss_
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from archytas.frames import TangentPlane
+from nav_computer.estimators.checks import PositionConsistency
 from nav_computer.estimators.config import EstimatorConfig
 from nav_computer.estimators.ekf.fuse import (
     doppler_records,
@@ -32,7 +35,7 @@ from nav_computer.estimators.geometry import (
     doppler_velocity,
     ranges_los,
 )
-from nav_computer.estimators.gnss_control import GnssControl
+from nav_computer.estimators.gnss_control import DopplerCheck, GnssControl, PositionCheck
 from nav_computer.ins.earth import LocalLevelEarth
 from nav_computer.ins.quaternion import (
     QuaternionStrapdown,
@@ -48,6 +51,16 @@ _B4 = [0, 1, 2, CLK]
 INS_INFLATE_ACCEL_MPS2 = 1.0
 INS_INFLATE_TILT_RAD = 0.05
 INS_INFLATE_GYRO_RADPS = 0.02  # position (ENU) and clock: the snapshot fix's states
+
+
+@dataclass(frozen=True)
+class _Prior:
+    """The nominal state at an epoch, before its fusion."""
+
+    c_body_to_enu: np.ndarray
+    pos_enu_m: np.ndarray  # the IMU's (centre of gravity)
+    ant_enu_m: np.ndarray  # the antenna's: + C l
+    v_ant_enu_mps: np.ndarray  # the antenna's velocity: v + C (w x l)
 
 
 def _floats3(v) -> list[float]:
@@ -143,37 +156,58 @@ class EkfEstimator:
         self.p = self.cov.step(self.p, np.array(self.ins.dcm()))  # flush to the epoch
         c = np.array(self.ins.dcm())
         pos = np.array(self.ins.pos_enu_m)
-        ant = pos + c @ self.lever_body_m
-        # epoch integrity at the prior (gnss_control docstring): clock jump, RAIM, GNSS vs INS
+        prior = _Prior(c, pos, pos + c @ self.lever_body_m,
+                       np.array(self.ins.vel_enu_mps) + c @ np.cross(np.array(self._w_body),
+                                                                     self.lever_body_m))
+        dchk, pchk = self._integrity(t, sats, prior)
+        pc = pchk.consistency
+        if not pchk.fuse and pc is not None and ctl.reset_due(t):
+            return self._reset_epoch(t, pchk, pc, dchk, prior)
+        return self._update(t, pchk, dchk, prior)
+
+    def _integrity(self, t: float, sats, prior: _Prior) -> tuple[DopplerCheck, PositionCheck]:
+        """The epoch's integrity at the prior (gnss_control docstring), in order: clock jump,
+        Doppler velocity vs the INS, RAIM, GNSS position vs the INS."""
+        ctl = self.control
+        ant = prior.ant_enu_m
         jump = ctl.clock_jump(t, sats, ant, self._prefit(ant, sats), self.p[np.ix_(_B4, _B4)])
         if jump is not None:
             self._reset_clock(float(jump.dx[3]), float(jump.fix_cov[3, 3]))
-        # Doppler velocity vs the INS (gnss_control.doppler): an INS error (growing velocity
-        # disagreement) raises the velocity / position / bias uncertainty before anything else,
-        # so that neither RAIM nor the position test blames the satellites for it
-        v_ant = np.array(self.ins.vel_enu_mps) + c @ np.cross(np.array(self._w_body),
-                                                              self.lever_body_m)
-        dchk = ctl.doppler(t, sats, ant, v_ant, self.p[V_, V_])
-        dop, dv, ins_error = dchk.fix, dchk.innovation_mps, dchk.ins_error
-        if ins_error and dv is not None:  # ins_error implies a Doppler fix
-            self._inflate_ins(dv, ctl.epoch_interval_s)
+        # an INS error (growing velocity disagreement) raises the velocity / position / bias
+        # uncertainty before anything else, so that neither RAIM nor the position test blames
+        # the satellites for it
+        dchk = ctl.doppler(t, sats, ant, prior.v_ant_enu_mps, self.p[V_, V_])
+        if dchk.ins_error and dchk.innovation_mps is not None:  # ins_error implies a fix
+            self._inflate_ins(dchk.innovation_mps, ctl.epoch_interval_s)
         sats = ctl.raim(t, sats, ant, self.clock_m)
         pchk = ctl.check_position(t, sats, ant, self._prefit(ant, sats),
-                                                      self.p[np.ix_(_B4, _B4)])
-        sats, residual, pc, fuse = pchk.sats, pchk.prefit_m, pchk.consistency, pchk.fuse
-        if fuse and ctl.pos_inflate_m is not None:
+                                  self.p[np.ix_(_B4, _B4)])
+        if pchk.fuse and ctl.pos_inflate_m is not None:
             d = ctl.pos_inflate_m
             self.p[P_, P_] += np.eye(3) * float(d @ d)
-        if not fuse and pc is not None and ctl.reset_due(t):
-            dop_rec = self._doppler_unfused(t, dop, v_ant, rejected=False)
-            self._reset_to_gnss(pc, doppler_velocity(sats, ant))
-            ctl.note_gnss_reset(t)
-            ctl.coast.fused(t)
-            self._sats_used = tuple(sats.prns)
-            return dop_rec + [InnovationRecord(t, f"pr:G{prn:02d}", float(sats.pr_m[i]),
-                                               float(sats.sigma_m[i] ** 2), float(residual[i]),
-                                               0.0, 0.0, False, False)
-                              for i, prn in enumerate(sats.prns)]
+        return dchk, pchk
+
+    def _reset_epoch(self, t: float, pchk: PositionCheck, pc: PositionConsistency,
+                     dchk: DopplerCheck, prior: _Prior) -> list[InnovationRecord]:
+        """GNSS and INS disagreed for the reset timeout: the state to GNSS, nothing fused."""
+        ctl = self.control
+        sats, residual = pchk.sats, pchk.prefit_m
+        dop_rec = self._doppler_unfused(t, dchk.fix, prior.v_ant_enu_mps, rejected=False)
+        self._reset_to_gnss(pc, doppler_velocity(sats, prior.ant_enu_m))
+        ctl.note_gnss_reset(t)
+        ctl.coast.fused(t)
+        self._sats_used = tuple(sats.prns)
+        return dop_rec + [InnovationRecord(t, f"pr:G{prn:02d}", float(sats.pr_m[i]),
+                                           float(sats.sigma_m[i] ** 2), float(residual[i]),
+                                           0.0, 0.0, False, False)
+                          for i, prn in enumerate(sats.prns)]
+
+    def _update(self, t: float, pchk: PositionCheck, dchk: DopplerCheck,
+                prior: _Prior) -> list[InnovationRecord]:
+        """The Doppler velocity update, then one gated scalar update per pseudorange."""
+        ctl = self.control
+        sats, residual, pc, fuse = pchk.sats, pchk.prefit_m, pchk.consistency, pchk.fuse
+        dop, dv = dchk.fix, dchk.innovation_mps
         # RAIM detected but could not isolate (noise on many satellites): de-weight the epoch by
         # its a-posteriori variance factor (the ranges are that much noisier than modelled)
         raim = ctl.last_raim
@@ -191,9 +225,10 @@ class EkfEstimator:
             records += doppler_records(t, dop.vel_enu_mps, dop.cov, nu3, s3,
                                        self.cfg.gate_sigma, True, False)
         else:  # not consistent with the prior (dv None), or the epoch is not fused
-            records += self._doppler_unfused(t, dop, v_ant, rejected=True)
+            records += self._doppler_unfused(t, dop, prior.v_ant_enu_mps, rejected=True)
         for i, prn in enumerate(sats.prns):
-            h = pseudorange_jacobian(pos, c, self.lever_body_m, sats.pos_enu_m[i])
+            h = pseudorange_jacobian(prior.pos_enu_m, prior.c_body_to_enu, self.lever_body_m,
+                                     sats.pos_enu_m[i])
             r = float(sats.sigma_m[i] ** 2) * r_scale
             p, dx, nu, s, ratio, fused = scalar_update(p, dx, h, float(residual[i]), r,
                                                        self.cfg.gate_sigma, fuse=fuse)
@@ -216,7 +251,7 @@ class EkfEstimator:
         self._sats_used = tuple(used)
         if used:
             k = [i for i, prn in enumerate(sats.prns) if prn in set(used)]
-            _, los = ranges_los(ant, sats.pos_enu_m[k])
+            _, los = ranges_los(prior.ant_enu_m, sats.pos_enu_m[k])
             sc = None if sats.sigma_corr_m is None else sats.sigma_corr_m[k]
             self._consider = consider_position_cov(los, sats.sigma_m[k], sc)
         return records
