@@ -426,35 +426,21 @@ class DgpsCorrector:
     def correct(self, rawx: RawxEpoch, t_s: float, approx_pos_ecef_m: np.ndarray) -> GnssEpoch | None:
         """The rover epoch, DGPS-corrected (or standalone when corrections are stale)."""
         self.stats.rover_epochs += 1
-        meas = [m for m in rawx.meas if m.gnss_id == GNSS_ID_GPS and m.pr_valid
-                and math.isfinite(m.pr_m) and m.pr_m > 0.0]
-        have_eph = [m for m in meas if m.sv_id in self.ephemerides]
-        self.stats.sats_no_ephemeris += len(meas) - len(have_eph)
-        have_eph.sort(key=lambda m: m.sv_id)
-        if len(have_eph) < 4:
+        sel = self._select(rawx, t_s)
+        if sel is None:
             self.stats.rover_epochs_dropped += 1
             return None
-        age = self.correction_age_s(t_s)
-        corr = self.corrections
-        fresh = (self.use_dgps and corr is not None and age is not None
-                 and -1e-6 <= age <= self.max_age_s)
-        if fresh:
-            usable = [m for m in have_eph if m.sv_id in corr.delta_m
-                      and corr.iode[m.sv_id] == self.ephemerides[m.sv_id].iode]
-            self.stats.sats_no_correction += len(have_eph) - len(usable)
-            if len(usable) < 4:
-                fresh = False
-            else:
-                have_eph = usable
+        have_eph, fresh, age = sel
+        corr = self.corrections if fresh else None
         prns = [m.sv_id for m in have_eph]
         es = self._eph_set(prns)
         rx = np.asarray(approx_pos_ecef_m, dtype=float)
         pr_raw = np.array([m.pr_m for m in have_eph])
         ss = self._sat_states(es, t_s, rx, pr_raw)
-        model, el = self._models(t_s, rx, ss.pos_ecef_m, corr.iono if fresh else self.iono)
+        model, el = self._models(t_s, rx, ss.pos_ecef_m, corr.iono if corr else self.iono)
         pr = pr_raw + C_MPS * ss.clock_s - model
         sig_rx = np.array([pr_sigma_from_std_idx(m.pr_std_idx) for m in have_eph])
-        if fresh:
+        if corr is not None and age is not None:
             pred = [corr.predicted(p, float(age)) for p in prns]
             pr = pr - np.array([d for d, _ in pred])
             self.sigma_model.floor_m = self.dgps_sigma_m
@@ -468,7 +454,7 @@ class DgpsCorrector:
         # range-rate correction (RTCM SC-104 RRC): the range rate of PR - D is rr - Ddot, and
         # -lambda x Doppler = rr, so the Doppler moves by +Ddot / lambda (removes what the
         # corrections' rate holds common to both receivers: SA's dither in 1994)
-        rrc = (np.array([corr.rate.get(p, (0.0, 0.0))[0] for p in prns]) if fresh
+        rrc = (np.array([corr.rate.get(p, (0.0, 0.0))[0] for p in prns]) if corr is not None
                else np.zeros(len(prns)))
         # the carrier gets the same corrections as the code (SV clock, models, DGPS delta), so
         # that code minus carrier is the raw one (constant + 2 iono + noise: Hatch-smoothable)
@@ -493,13 +479,41 @@ class DgpsCorrector:
         if len(sats) < 4:
             self.stats.rover_epochs_dropped += 1
             return None
+        self._count(fresh, age)
+        return GnssEpoch(t_s=t_s, sats=tuple(sats), differential=fresh,
+                         correction_age_s=float(age) if age is not None else None)
+
+    def _select(self, rawx: RawxEpoch, t_s: float):
+        """The GPS measurements to use (valid, with an ephemeris; with a correction of the same
+        IODE when corrections are fresh), whether they are, and the corrections' age; None with
+        fewer than 4."""
+        meas = [m for m in rawx.meas if m.gnss_id == GNSS_ID_GPS and m.pr_valid
+                and math.isfinite(m.pr_m) and m.pr_m > 0.0]
+        have_eph = [m for m in meas if m.sv_id in self.ephemerides]
+        self.stats.sats_no_ephemeris += len(meas) - len(have_eph)
+        have_eph.sort(key=lambda m: m.sv_id)
+        if len(have_eph) < 4:
+            return None
+        age = self.correction_age_s(t_s)
+        corr = self.corrections
+        fresh = (self.use_dgps and corr is not None and age is not None
+                 and -1e-6 <= age <= self.max_age_s)
+        if fresh and corr is not None:
+            usable = [m for m in have_eph if m.sv_id in corr.delta_m
+                      and corr.iode[m.sv_id] == self.ephemerides[m.sv_id].iode]
+            self.stats.sats_no_correction += len(have_eph) - len(usable)
+            if len(usable) < 4:
+                fresh = False
+            else:
+                have_eph = usable
+        return have_eph, fresh, age
+
+    def _count(self, fresh: bool, age: float | None) -> None:
         self.mode = "dgps" if fresh else "standalone"
-        if fresh:
+        if fresh and age is not None:
             self.stats.rover_epochs_dgps += 1
             self.stats.max_age_used_s = max(self.stats.max_age_used_s, float(age))
             b = str(int(math.floor(max(0.0, float(age)))))
             self.stats.age_hist[b] = self.stats.age_hist.get(b, 0) + 1
         else:
             self.stats.rover_epochs_standalone += 1
-        return GnssEpoch(t_s=t_s, sats=tuple(sats), differential=fresh,
-                         correction_age_s=float(age) if age is not None else None)

@@ -129,84 +129,97 @@ class ImuChecks:
                  "gyro": True if w is None else bool(w.gyro_valid)}
         sat = {"accel": False if w is None else bool(w.accel_saturated),
                "gyro": False if w is None else bool(w.gyro_saturated)}
-        jump_thr = {"accel": cfg.spike_accel_mps2, "gyro": cfg.spike_gyro_radps}
-        env = {"accel": cfg.max_accel_mps2, "gyro": cfg.max_gyro_radps}
+        limits = {"accel": (cfg.spike_accel_mps2, cfg.max_accel_mps2),
+                  "gyro": (cfg.spike_gyro_radps, cfg.max_gyro_radps)}
         gap = self._t_last is not None and t - self._t_last > 1.5 / self.rate_hz
         self._t_last = t
-        a = self._alpha
         for name in SENSORS:
-            st = self._s[name]
             v = vals[name]
             x = (float(v[0]), float(v[1]), float(v[2]))
-            bad_now: dict[str, bool] = {}
-            bad_now["invalid"] = not valid[name]
-            if sat[name]:
-                st.sat_count += 1
-            # stuck: identical words (a gap breaks the run: nothing was compared)
-            if st.last is not None and not gap and valid[name]:
-                for k in range(3):
-                    st.same[k] = st.same[k] + 1 if x[k] == st.last[k] else 0
-                if st.armed is None:
-                    st.compared += 1
-                    for k in range(3):
-                        st.changed[k] += x[k] != st.last[k]
-                    if st.compared >= cfg.arm_samples:
-                        st.armed = [c >= 0.9 * st.compared for c in st.changed]
-            else:
-                st.same = [0, 0, 0]
-            arm = st.armed
-            run = 0 if arm is None else max(st.same[k] if arm[k] else 0 for k in range(3))
-            bad_now["stuck"] = run + 1 >= cfg.stuck_samples
-            # implausible: repeated jumps, or beyond the vehicle envelope
-            was_bad = bool(st.reasons)
-            if st.last is not None and not gap and valid[name]:
-                d = (x[0] - st.last[0], x[1] - st.last[1], x[2] - st.last[2])
-                if max(abs(d[0]), abs(d[1]), abs(d[2])) > jump_thr[name]:
-                    st.jumps.append(self._n)  # a jump: spike or garbage, not vibration
-                elif not was_bad:  # vibration metric: high-passed (first difference) per axis
-                    vm = st.vib_ms
-                    for k in range(3):
-                        vm[k] += a * (d[k] * d[k] - vm[k])
-            while st.jumps and st.jumps[0] <= self._n - cfg.implausible_window:
-                st.jumps.pop(0)
-            beyond = max(abs(x[0]), abs(x[1]), abs(x[2])) > env[name]
-            bad_now["implausible"] = valid[name] and (
-                len(st.jumps) >= cfg.implausible_jumps or beyond)
-            st.last = x if valid[name] else st.last
-            # onset times: where the fault began (the buffered samples after it are replaced)
-            onset = {"invalid": t, "stuck": t - run / self.rate_hz,
-                     "implausible": t - (self._n - st.jumps[0]) / self.rate_hz if st.jumps else t}
-            any_bad = any(bad_now.values())
-            st.good_run = 0 if any_bad else st.good_run + 1
-            for reason, b in bad_now.items():
-                was = reason in st.reasons
-                if b and not was:
-                    st.reasons[reason] = onset[reason]
-                    self._open(name, onset[reason])
-                    out.append(self._ev(t, f"{name}:{reason}", True, f"IMU {name} {reason}"))
-                elif was and not b and st.good_run >= (1 if reason == "invalid"
-                                                       else cfg.good_samples_to_clear):
-                    del st.reasons[reason]
-                    out.append(self._ev(t, f"{name}:{reason}", False, f"IMU {name} {reason}: ok"))
-            if not st.reasons:
-                self._close(name, t)
+            out += self._judge_sensor(name, t, x, valid[name], sat[name], gap, *limits[name])
         # heading reference: its valid bit only (used at alignment, flagged as the MAG bit)
         hv = True if w is None else bool(w.heading_valid)
         if hv != self.heading_ok:
             self.heading_ok = hv
             out.append(self._ev(t, "heading:invalid", not hv,
                                 "IMU heading invalid" if not hv else "IMU heading ok"))
+        out += self._judge_vibration(t)
+        return out
+
+    def _judge_sensor(self, name: str, t: float, x: tuple[float, float, float], valid: bool,
+                      saturated: bool, gap: bool, jump_thr: float,
+                      envelope: float) -> list[CheckEvent]:
+        """One sensor's verdicts on its newest value ``x``: invalid, stuck, implausible."""
+        cfg = self.cfg
+        st = self._s[name]
+        out: list[CheckEvent] = []
+        bad_now: dict[str, bool] = {"invalid": not valid}
+        if saturated:
+            st.sat_count += 1
+        # stuck: identical words (a gap breaks the run: nothing was compared)
+        if st.last is not None and not gap and valid:
+            for k in range(3):
+                st.same[k] = st.same[k] + 1 if x[k] == st.last[k] else 0
+            if st.armed is None:
+                st.compared += 1
+                for k in range(3):
+                    st.changed[k] += x[k] != st.last[k]
+                if st.compared >= cfg.arm_samples:
+                    st.armed = [c >= 0.9 * st.compared for c in st.changed]
+        else:
+            st.same = [0, 0, 0]
+        arm = st.armed
+        run = 0 if arm is None else max(st.same[k] if arm[k] else 0 for k in range(3))
+        bad_now["stuck"] = run + 1 >= cfg.stuck_samples
+        # implausible: repeated jumps, or beyond the vehicle envelope
+        was_bad = bool(st.reasons)
+        if st.last is not None and not gap and valid:
+            d = (x[0] - st.last[0], x[1] - st.last[1], x[2] - st.last[2])
+            if max(abs(d[0]), abs(d[1]), abs(d[2])) > jump_thr:
+                st.jumps.append(self._n)  # a jump: spike or garbage, not vibration
+            elif not was_bad:  # vibration metric: high-passed (first difference) per axis
+                vm = st.vib_ms
+                a = self._alpha
+                for k in range(3):
+                    vm[k] += a * (d[k] * d[k] - vm[k])
+        while st.jumps and st.jumps[0] <= self._n - cfg.implausible_window:
+            st.jumps.pop(0)
+        beyond = max(abs(x[0]), abs(x[1]), abs(x[2])) > envelope
+        bad_now["implausible"] = valid and (len(st.jumps) >= cfg.implausible_jumps or beyond)
+        st.last = x if valid else st.last
+        # onset times: where the fault began (the buffered samples after it are replaced)
+        onset = {"invalid": t, "stuck": t - run / self.rate_hz,
+                 "implausible": t - (self._n - st.jumps[0]) / self.rate_hz if st.jumps else t}
+        any_bad = any(bad_now.values())
+        st.good_run = 0 if any_bad else st.good_run + 1
+        for reason, b in bad_now.items():
+            was = reason in st.reasons
+            if b and not was:
+                st.reasons[reason] = onset[reason]
+                self._open(name, onset[reason])
+                out.append(self._ev(t, f"{name}:{reason}", True, f"IMU {name} {reason}"))
+            elif was and not b and st.good_run >= (1 if reason == "invalid"
+                                                   else cfg.good_samples_to_clear):
+                del st.reasons[reason]
+                out.append(self._ev(t, f"{name}:{reason}", False, f"IMU {name} {reason}: ok"))
+        if not st.reasons:
+            self._close(name, t)
+        return out
+
+    def _judge_vibration(self, t: float) -> list[CheckEvent]:
+        """High vibration on either sensor (with a clear ratio below the threshold)."""
+        cfg = self.cfg
         vx, vg = self.vibration_metrics()
         high = max(vx) > cfg.vibe_accel_mps2 or max(vg) > cfg.vibe_gyro_radps
         low = (max(vx) < cfg.vibe_clear_ratio * cfg.vibe_accel_mps2
                and max(vg) < cfg.vibe_clear_ratio * cfg.vibe_gyro_radps)
         if high and not self.vibration_high:
             self.vibration_high = True
-            out.append(self._ev(t, "vibration", True, "IMU vibration high"))
-        elif self.vibration_high and low:
+            return [self._ev(t, "vibration", True, "IMU vibration high")]
+        if self.vibration_high and low:
             self.vibration_high = False
-            out.append(self._ev(t, "vibration", False, "IMU vibration ok"))
-        return out
+            return [self._ev(t, "vibration", False, "IMU vibration ok")]
+        return []
 
     def _ev(self, t: float, key: str, on: bool, text: str) -> CheckEvent:
         e = CheckEvent(t, key, on, text)
