@@ -1,0 +1,112 @@
+"""The reference station's side of DGPS: the base clock carried across satellites
+(``BaseClockCarry``), the corrections' rates (``CorrectionRates``) and the corrections of one
+base epoch (``BaseCorrections``); see the package docstring for the equations."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from archytas.contracts.ubx import IonoUtc
+
+
+def robust_inliers(x: np.ndarray, k: float = 5.0, floor: float = 0.5) -> np.ndarray:
+    """Mask of the values within k robust sigmas (1.4826 MAD, at least ``floor``) of the median;
+    at least the median itself is kept."""
+    med = float(np.median(x))
+    spread = max(1.4826 * float(np.median(np.abs(x - med))), floor)
+    keep = np.abs(x - med) <= k * spread
+    return keep if keep.any() else np.abs(x - med) == np.min(np.abs(x - med))
+
+
+class BaseClockCarry:
+    """c b_base epoch by epoch (module doc).  Each satellite keeps the offset o_i = delta_i - c b
+    it had when it joined; the clock is the mean over the satellites of delta_i - o_i.  Over a
+    fixed set that is mean(delta) minus a constant, so the carried clock telescopes: its error
+    is one epoch's mean noise, however long the run (a running median of the changes does not
+    telescope and random-walks).  A satellite joining takes its offset against the clock of the
+    others (no step); a satellite whose change is far from the others' (5 robust sigmas, at
+    least ``floor_m``: its own clock step, a new bad orbit) is left out of that epoch's mean and
+    re-joins with a new offset, so its step never leaks into the other corrections."""
+
+    def __init__(self, floor_m: float = 1.0) -> None:
+        self.floor_m = floor_m
+        self.clock_m: float | None = None
+        self.offsets: dict[int, float] = {}
+        self.rejoined = 0
+
+    def update(self, raw_m: dict[int, float]) -> float:
+        common = [p for p in raw_m if p in self.offsets]
+        if self.clock_m is None or not common:
+            self.clock_m = float(np.mean(list(raw_m.values())))
+            self.offsets = {p: d - self.clock_m for p, d in raw_m.items()}
+            return self.clock_m
+        terms = np.array([raw_m[p] - self.offsets[p] for p in common])
+        keep = robust_inliers(terms - self.clock_m, floor=self.floor_m)
+        self.clock_m = float(np.mean(terms[keep]))
+        kept = {p for p, k in zip(common, keep, strict=False) if k}
+        self.rejoined += len(common) - len(kept)
+        self.offsets = {p: (self.offsets[p] if p in kept else d - self.clock_m)
+                        for p, d in raw_m.items()}
+        return self.clock_m
+
+
+RATE_WINDOW_EPOCHS = 10  # base epochs in the correction-rate fit (10 s at 1 Hz)
+
+
+class CorrectionRates:
+    """Per satellite, the least-squares slope of D_i over the last ``RATE_WINDOW_EPOCHS`` base
+    epochs with the same IODE, and the slope's variance from the fit's residuals
+    (s^2 / sum (t - t_mean)^2, s^2 floored at (2 cm)^2 -- the 1004 pseudorange LSB, DF011)."""
+
+    def __init__(self, window: int = RATE_WINDOW_EPOCHS) -> None:
+        self.window = window
+        self._hist: dict[int, tuple[int, list[tuple[float, float]]]] = {}
+
+    def update(self, t_s: float, d_m: dict[int, float], iode: dict[int, int]) -> dict:
+        for prn in [p for p in self._hist if p not in d_m]:
+            del self._hist[prn]  # not in this epoch: the series restarts when it comes back
+        out = {}
+        for prn, d in d_m.items():
+            h = self._hist.get(prn)
+            if h is None or h[0] != iode[prn]:
+                h = (iode[prn], [])
+                self._hist[prn] = h
+            h[1].append((t_s, d))
+            del h[1][:-self.window]
+            if len(h[1]) >= 3:
+                out[prn] = _slope(h[1])
+        return out
+
+
+def _slope(pts: list[tuple[float, float]]) -> tuple[float, float]:
+    t = np.array([p[0] for p in pts])
+    y = np.array([p[1] for p in pts])
+    tc = t - t.mean()
+    sxx = float(tc @ tc)
+    if sxx <= 0.0:
+        return 0.0, 0.0
+    b = float(tc @ (y - y.mean())) / sxx
+    res = y - y.mean() - b * tc
+    s2 = max(float(res @ res) / max(len(pts) - 2, 1), 0.02**2)
+    return b, s2 / sxx
+
+
+@dataclass(frozen=True)
+class BaseCorrections:
+    """The corrections D_i of one base epoch."""
+
+    t_s: float
+    delta_m: dict[int, float]  # prn -> D_i
+    iode: dict[int, int]  # prn -> IODE of the ephemeris they were formed with
+    raw_delta_m: dict[int, float]  # prn -> delta_i (before removing the base clock)
+    base_clock_m: float
+    iono: IonoUtc | None = None  # coefficients the base models used (the rover uses the same)
+    rate: dict[int, tuple[float, float]] = field(default_factory=dict)  # prn -> (Ddot m/s, its var)
+    base_el_rad: dict[int, float] = field(default_factory=dict)  # prn -> elevation at the base
+
+    def predicted(self, prn: int, age_s: float) -> tuple[float, float]:
+        """(D_i + Ddot_i age, the rate's share of its variance) at ``age_s`` after the epoch."""
+        rate, var = self.rate.get(prn, (0.0, 0.0))
+        return self.delta_m[prn] + rate * age_s, var * age_s * age_s

@@ -1,0 +1,75 @@
+"""The 1-sigma of a DGPS-corrected pseudorange (``DgpsSigmaModel``; package docstring)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from archytas.frames import ecef_to_geodetic
+
+
+@dataclass
+class DgpsSigmaModel:
+    """1-sigma of a DGPS-corrected pseudorange, what a nav computer can know (no truth):
+
+    rover noise      the receiver's own estimate, RXM-RAWX prStdev (per measurement)
+    rover multipath  RTCA DO-229 J.2.4 airborne: 0.13 + 0.53 exp(-el / 10 deg) m
+    station noise    as the rover's (the same satellite's prStdev: RTCM 1004 carries no sigma)
+    station mp       RTCA DO-253 / ED-114 GBAS ground accuracy designator B curve:
+                     sqrt((a0 + a1 exp(-el / th0))^2 + a2^2), a0 0.16 m, a1 1.07 m, th0 15.5 deg,
+                     a2 0.08 m, at the base's own elevation of the satellite
+    troposphere      RTCA DO-253 (GBAS Type 2 message): sigma_N h0 1e-6 / sqrt(0.002 + sin^2 el)
+                     (1 - exp(-dh / h0)), sigma_N 10 (refractivity uncertainty), h0 7600 m
+    ionosphere       RTCA DO-253: F_pp sigma_vig x, sigma_vig 4 mm/km, x the baseline (no
+                     smoothing), F_pp the thin-shell obliquity at 350 km
+    age              the correction rate's prediction variance (``CorrectionRates``)
+    floor            ``floor_m`` (NAV_DGPS_SIG_M) in root-sum-square
+    """
+
+    floor_m: float = 0.0
+    gad_a0_m: float = 0.16
+    gad_a1_m: float = 1.07
+    gad_th0_deg: float = 15.5
+    gad_a2_m: float = 0.08
+    sigma_n: float = 10.0
+    h0_m: float = 7600.0
+    sigma_vig_m_per_m: float = 4e-6
+
+    def sigma_m(self, rover_noise_m: np.ndarray, el_rad: np.ndarray, base_el_rad: np.ndarray,
+                age_var_m2: np.ndarray, rover_ecef_m: np.ndarray,
+                base_ecef_m: np.ndarray | None) -> np.ndarray:
+        return self.components(rover_noise_m, el_rad, base_el_rad, age_var_m2, rover_ecef_m,
+                               base_ecef_m)[0]
+
+    def components(self, rover_noise_m: np.ndarray, el_rad: np.ndarray, base_el_rad: np.ndarray,
+                   age_var_m2: np.ndarray, rover_ecef_m: np.ndarray,
+                   base_ecef_m: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(total 1-sigma, its time-correlated part): receiver noise and the rate's age term
+        are white epoch to epoch; multipath (minutes at the station and on the airframe) and
+        the atmosphere's decorrelation (tens of minutes) are not."""
+        el_deg = np.degrees(np.maximum(el_rad, 0.0))
+        mp_air = 0.13 + 0.53 * np.exp(-el_deg / 10.0)
+        bel = np.degrees(np.maximum(base_el_rad, 0.0))
+        gnd = (self.gad_a0_m + self.gad_a1_m * np.exp(-bel / self.gad_th0_deg)) ** 2 \
+            + self.gad_a2_m**2
+        corr = mp_air**2 + gnd
+        if base_ecef_m is not None:
+            _, _, h_r = ecef_to_geodetic(rover_ecef_m)
+            _, _, h_b = ecef_to_geodetic(base_ecef_m)
+            dh = abs(float(h_r) - float(h_b))
+            sin_el = np.sin(np.maximum(el_rad, 0.0))
+            tropo = self.sigma_n * self.h0_m * 1e-6 / np.sqrt(0.002 + sin_el**2) \
+                * (1.0 - math.exp(-dh / self.h0_m))
+            x_m = float(np.linalg.norm(np.asarray(rover_ecef_m) - base_ecef_m))
+            re, hi = 6_378_137.0, 350_000.0
+            fpp = 1.0 / np.sqrt(1.0 - (re * np.cos(el_rad) / (re + hi)) ** 2)
+            corr = corr + tropo**2 + (fpp * self.sigma_vig_m_per_m * x_m) ** 2
+        total = np.sqrt(2.0 * rover_noise_m**2 + age_var_m2 + self.floor_m**2 + corr)
+        return total, np.sqrt(corr)
+
+
+def pr_sigma_from_std_idx(idx: int) -> float:
+    """RXM-RAWX prStdev: 0.01 m * 2^n (u-blox M8 interface description)."""
+    return 0.01 * (2.0 ** int(idx))
