@@ -14,11 +14,19 @@ Key: 32 bytes.  ``ARCHYTAS_MAVLINK_KEY`` holds 64 hex digits (the key itself) or
     SignedLink(key).install(gcs_conn)          # GCS end: sign, and refuse every unsigned message
     harden(mav)                                # verify-before-record signature check (below)
 
-With signing on: outgoing messages are signed; of the incoming ones, PARAM_SET, COMMAND_LONG and
-COMMAND_INT (the commands: parameter sets, fault injection, other commands) are accepted only
-with a valid signature; everything else (the GCS HEARTBEAT, requests to read) may be unsigned.
-pymavlink itself drops a command that fails this (``allow_unsigned_callback`` refuses it), and
-``check`` refuses it again for connections built without ``install``.
+With signing on: outgoing messages are signed; of the incoming ones, those that change state
+(``needs_signature``: PARAM_SET, COMMAND_LONG / COMMAND_INT other than the read-only requests in
+``READ_ONLY_COMMANDS``, mission uploads and clears) are accepted only with a valid signature;
+everything else (the GCS HEARTBEAT, PARAM_REQUEST_LIST / READ, MISSION_REQUEST_LIST,
+REQUEST_MESSAGE, SET_MESSAGE_INTERVAL) may be unsigned, so a ground station connects and reads
+with no configuration.  pymavlink itself drops a command that fails this
+(``allow_unsigned_callback`` refuses it), and ``check`` refuses it again for connections built
+without ``install``.
+
+Authenticated by default: ``CommandAuthenticator(None, require_signing=True)`` (no key, signing
+required) refuses every state-changing message (reason ``no_key``); running without
+authentication is the explicit opt-out ``ARCHYTAS_MAVLINK_UNSIGNED=1`` (``unsigned_opt_out``).
+Signatures are compared in constant time (``hmac.compare_digest``).
 
 pymavlink 2.4.50's ``check_signature`` records a stream's timestamp BEFORE it verifies the
 signature: one forged frame carrying the GCS's (link, system, component) and a timestamp near
@@ -37,6 +45,7 @@ the others are dropped and counted ``unsigned:<MSG>`` / ``bad_signature:<MSG>``.
 from __future__ import annotations
 
 import hashlib
+import hmac
 import os
 import string
 import sys
@@ -52,6 +61,38 @@ COMMAND_IDS = frozenset({mavlink2.MAVLINK_MSG_ID_PARAM_SET, mavlink2.MAVLINK_MSG
 COMMAND_TYPES = frozenset({"PARAM_SET", "COMMAND_LONG", "COMMAND_INT"})
 ENV_KEY = "ARCHYTAS_MAVLINK_KEY"
 ENV_KEY_FILE = "ARCHYTAS_MAVLINK_KEY_FILE"
+ENV_UNSIGNED = "ARCHYTAS_MAVLINK_UNSIGNED"
+# COMMAND_LONG / COMMAND_INT that only read, or choose what is sent: answered unsigned
+READ_ONLY_COMMANDS = frozenset({
+    mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
+    mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL, mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    mavlink2.MAV_CMD_REQUEST_PROTOCOL_VERSION, mavlink2.MAV_CMD_GET_HOME_POSITION,
+})
+# messages other than PARAM_SET / COMMAND_* that would change the vehicle's state
+STATE_CHANGING_TYPES = frozenset({
+    "PARAM_SET", "MISSION_COUNT", "MISSION_ITEM", "MISSION_ITEM_INT", "MISSION_CLEAR_ALL",
+    "MISSION_SET_CURRENT", "SET_MODE", "SET_HOME_POSITION", "PARAM_EXT_SET",
+})
+
+
+def needs_signature(msg: Any) -> bool:
+    """True for a received message that changes state (module doc); False for reads."""
+    mtype = msg.get_type()
+    if mtype in ("COMMAND_LONG", "COMMAND_INT"):
+        return int(getattr(msg, "command", -1)) not in READ_ONLY_COMMANDS
+    return mtype in STATE_CHANGING_TYPES
+
+
+def unsigned_opt_out(env: dict[str, str] | None = None) -> bool:
+    """``ARCHYTAS_MAVLINK_UNSIGNED``: 1/true/yes accepts unsigned state-changing messages;
+    unset, empty, 0/false/no keeps them refused; anything else is an error."""
+    env = os.environ if env is None else env
+    v = env.get(ENV_UNSIGNED, "").strip().lower()
+    if v in ("", "0", "false", "no"):
+        return False
+    if v in ("1", "true", "yes"):
+        return True
+    raise ValueError(f"{ENV_UNSIGNED}={env.get(ENV_UNSIGNED)!r}: expected 1/true/yes or 0/false/no")
 _NAMES = {
     mavlink2.MAVLINK_MSG_ID_PARAM_SET: "PARAM_SET",
     mavlink2.MAVLINK_MSG_ID_COMMAND_LONG: "COMMAND_LONG",
@@ -92,7 +133,7 @@ def _verified_check_signature(self: Any, msgbuf: bytearray, srcSystem: int,
     h = hashlib.sha256()
     h.update(self.signing.secret_key)
     h.update(msgbuf[:-6])
-    if h.digest()[:6] != bytes(msgbuf[-6:]):
+    if not hmac.compare_digest(h.digest()[:6], bytes(msgbuf[-6:])):
         return False
     streams = self.signing.stream_timestamps
     key = (link_id, srcSystem, srcComponent)
@@ -151,7 +192,9 @@ def signing_timestamp() -> int:
 @dataclass(frozen=True)
 class Decision:
     accept: bool
-    reason: str  # "signed" | "not_a_command" | "signing_off" | "unsigned" | "bad_signature"
+    # "signed" | "not_a_command" | "read_only" | "signing_off" | "unsigned" | "bad_signature" |
+    # "no_key" (signing required but no key configured: nothing can be signed)
+    reason: str
 
 
 class CommandAuthenticator:
@@ -163,9 +206,8 @@ class CommandAuthenticator:
         if key is not None and len(key) != 32:
             raise ValueError("MAVLink signing key must be 32 bytes")
         self.key = key
+        # no key with require_signing: every state-changing message refused ("no_key")
         self.require_signing = (key is not None) if require_signing is None else require_signing
-        if self.require_signing and key is None:
-            raise ValueError("require_signing needs a key")
         self.link_id = link_id
         # answer_refused: pymavlink lets an unsigned / wrongly signed command through to
         # ``check`` (which refuses and counts it) so the application can answer it
@@ -232,15 +274,21 @@ class CommandAuthenticator:
     def check(self, msg: Any) -> Decision:
         """Accept or refuse one received message (counted)."""
         mtype = msg.get_type()
-        if mtype not in COMMAND_TYPES:
-            return Decision(True, "not_a_command")
+        if not needs_signature(msg):
+            if mtype not in COMMAND_TYPES:
+                return Decision(True, "not_a_command")
+            self.accepted[f"read_only:{mtype}"] += 1
+            return Decision(True, "read_only")
         if not self.require_signing:
             self.accepted[f"signing_off:{mtype}"] += 1
             return Decision(True, "signing_off")
         if msg.get_signed() if hasattr(msg, "get_signed") else getattr(msg, "_signed", False):
             self.accepted[f"signed:{mtype}"] += 1
             return Decision(True, "signed")
-        reason = "bad_signature" if _has_signature_block(msg) else "unsigned"
+        if self.key is None:
+            reason = "no_key"
+        else:
+            reason = "bad_signature" if _has_signature_block(msg) else "unsigned"
         self.refused[f"{reason}:{mtype}"] += 1
         return Decision(False, reason)
 

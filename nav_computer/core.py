@@ -90,7 +90,8 @@ class NavComputer:
                  est_config: EstimatorConfig | None = None,
                  event_sink: Callable[[dict], None] | None = None, tag: str | None = None,
                  signing_key: bytes | None = None,
-                 fault_sink: Callable[[bytes], None] | None = None, restart: int = 0):
+                 fault_sink: Callable[[bytes], None] | None = None, restart: int = 0,
+                 mavlink_allow_unsigned: bool = False):
         self.sc = scenario
         # a restarted process (the launcher's process_kill, env ARCHYTAS_RESTART = N >= 1) appends
         # to the CSVs of the run and warm-starts from the wires alone: its state is not the
@@ -131,7 +132,8 @@ class NavComputer:
                                   on_param_set=self._on_param_set,
                                   pos_rate_hz=max(25.0, min(nav.output_rate_hz, 50.0)),
                                   start_gps_s=self.start_gps_s, signing_key=signing_key,
-                                  on_command=self._on_command)
+                                  on_command=self._on_command,
+                                  allow_unsigned=mavlink_allow_unsigned)
             self.log.statustext = self.mav.statustext
         self.base_pos_fallback = geodetic_to_ecef(
             scenario.reference_station.lat_rad, scenario.reference_station.lon_rad,

@@ -152,21 +152,22 @@ class LiveNode:
         from archytas.contracts import keys
         from archytas.faults import FaultBoard
         from archytas.faults.zenoh_link import PartitionGate
-        from archytas.mavlink_security import key_from_env
-        from nav_computer.mavlink_out import default_endpoints
+        from archytas.mavlink_security import key_from_env, unsigned_opt_out
+        from nav_computer.mavlink.endpoints import resolve_endpoints
 
         self.ctx = ctx
         sc = ctx.scenario
         self.estimator = getattr(args, "estimator", None) or sc.nav.estimator
-        self.endpoints = list(getattr(args, "mavlink", None) or []) or default_endpoints(
-            dict(os.environ))
+        self.endpoints = [e.text for e in resolve_endpoints(
+            sc.nav.mavlink_out, os.environ, getattr(args, "mavlink", None))]
         self.restart = int(os.environ.get("ARCHYTAS_RESTART", "0") or 0)
         self.session = open_client(ctx.zenoh_endpoint)
         self._log_pub = reliable_publisher(self.session, f"{keys.LOG}/{NODE}")
         self._fault_pub = reliable_publisher(self.session, keys.FAULT_CMD)
         self.nc = NavComputer(sc, self.estimator, ctx.run_dir, mavlink_endpoints=self.endpoints,
                               event_sink=self._log_event, signing_key=key_from_env(),
-                              fault_sink=self._fault_pub.put, restart=self.restart)
+                              fault_sink=self._fault_pub.put, restart=self.restart,
+                              mavlink_allow_unsigned=unsigned_opt_out())
         self.bus = open_can_bus()
         gnss_sources = ("gps_receiver", "reference_station") if ctx.lockstep else ()
         self.board = FaultBoard(NODE, sc, self.session)  # this node's faults: zenoh partition

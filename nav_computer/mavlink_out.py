@@ -1,40 +1,46 @@
-"""MAVLink 2 output of the navigation computer, as a ground station expects it from an autopilot.
+"""MAVLink 2 output of the navigation computer, as a ground station expects it from a vehicle.
 
-Sent over UDP to every configured endpoint (pymavlink connection strings, loopback only):
-``udpout:HOST:PORT`` sends to HOST:PORT (and reads the replies arriving on the same socket);
-``udpin:HOST:PORT`` / ``udp:HOST:PORT`` listens on HOST:PORT and sends to whoever spoke last.
-System 1, component 1 (MAV_COMP_ID_AUTOPILOT1).  Encoding by pymavlink's generated MAVLink 2
-``common`` dialect; ``mavutil`` is not imported (its import sets environment variables).
+Endpoints (``nav_computer.mavlink.endpoints``): pymavlink connection strings; ``udpout`` sends to
+one peer, ``udpin`` answers every ground station that speaks to it.  System ``system_id`` (1),
+component ``component_id`` (1, MAV_COMP_ID_AUTOPILOT1).  Encoding by pymavlink's generated
+MAVLink 2 ``common`` dialect; ``mavutil`` is not imported (its import sets environment
+variables).  What arrives is answered by ``nav_computer.mavlink.inbound`` (parameters,
+commands, message requests and intervals, the empty mission, signing).
 
 Rates are in SIM time (``sim_t_s`` = seconds since the scenario start; ``time_boot_ms`` = that in
-ms), so in fast mode the messages go out faster than wall time:
+ms), so in fast mode the messages go out faster than wall time (in realtime mode sim time is
+wall time).  SET_MESSAGE_INTERVAL changes any message of the table with a rate; REQUEST_MESSAGE
+sends any of them, plus AUTOPILOT_VERSION, GPS_RAW_INT and GPS2_RAW, at once:
 
 | message | rate (sim time) | content |
 | --- | --- | --- |
-| HEARTBEAT | 1 Hz | MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_GENERIC, custom_mode = nav mode, system_status from health |
+| HEARTBEAT | 1 Hz | MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_GENERIC, custom_mode = ``gcs.custom_mode`` of the nav mode, system_status from health |
 | SYS_STATUS | 1 Hz | present / enabled / health bits for 3D gyro, 3D accel, GPS, AHRS; comm errors and drop rate |
 | SYSTEM_TIME | 1 Hz | time_unix_usec from the GPS time of the newest IMU sample (GPS - leap seconds + 1980-01-06), time_boot_ms = sim time |
-| GPS_RAW_INT | each GNSS epoch | fix type 3D or DGPS, satellites, eph/epv = HDOP/VDOP x 100, h_acc/v_acc |
+| GPS_RAW_INT | each GNSS epoch | fix type 3D or DGPS (NO_FIX, no position, before the first solution), satellites, eph/epv = HDOP/VDOP x 100, h_acc/v_acc, alt MSL, alt_ellipsoid |
 | GPS2_RAW | each GNSS epoch | the same fix, plus dgps_numch (satellites corrected) and dgps_age (ms; UINT32_MAX before any correction) |
 | NAMED_VALUE_INT | each GNSS epoch | ``SATS_USED`` (fused by the estimator), ``SATS_EXCL`` (excluded by integrity) |
-| GLOBAL_POSITION_INT, ATTITUDE | ``pos_rate_hz`` (50) | output predicted to the newest IMU sample |
+| GLOBAL_POSITION_INT, ATTITUDE | ``pos_rate_hz`` (50) | output predicted to the newest IMU sample; alt MSL (EGM96), relative_alt above the scenario origin; no GLOBAL_POSITION_INT before the first solution |
 | LOCAL_POSITION_NED | ``local_rate_hz`` (10) | NED relative to the scenario origin |
 | LOCAL_POSITION_NED_COV | ``local_rate_hz`` (10) | the same, MAV_ESTIMATOR_TYPE_GPS_INS, with the horizon solution's position / velocity covariance rotated to NED (upper triangle of the 9x9; the acceleration rows, not estimated, NaN) |
 | ESTIMATOR_STATUS | ``status_rate_hz`` (5) | flags, test ratios, horizontal / vertical accuracy (1 sigma); an integrity alarm clears the absolute-position bits of its axis |
 | NAMED_VALUE_FLOAT | ``status_rate_hz`` (5) | ``HPL``, ``VPL``: the protection levels the alarm uses (m; inf = not available; ``nav_computer.integrity``) |
 | VIBRATION | ``vibration_rate_hz`` (2) | per-axis accelerometer vibration metric (m/s^2, high-passed sigma, ``imu_checks``), clipping_0 = accel saturated samples; NAMED_VALUE_FLOAT ``GYRO_VIBE`` = the largest gyro axis metric (rad/s) |
+| VFR_HUD, ALTITUDE | 5 Hz | ground speed, heading, MSL altitude, climb rate (airspeed NaN, throttle 0: no air data); ALTITUDE amsl / local (above origin) / relative (above home) |
+| EXTENDED_SYS_STATE | 1 Hz | VTOL and landed state undefined (nothing on board measures them) |
+| HOME_POSITION | when set, then 0.2 Hz | the first real GNSS fix (``gcs.Home``) |
+| AUTOPILOT_VERSION | on request | capabilities MAVLINK2, COMMAND_INT, PARAM_ENCODE_C_CAST (``gcs.CAPABILITIES``) |
 | STATUSTEXT | on every mode change | DGPS lost / regained, coasting / regained, satellite excluded / readmitted, integrity alarm / cleared |
 | PARAM_VALUE | on request | PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET |
 
 The ENU -> NED conversion of the bench happens here and only here (``archytas.frames.enu_to_ned``).
 
 Sequence numbers: one pymavlink encoder packs each message once and the same bytes go to every
-endpoint, so every link sees one counter incrementing by one per message (an endpoint that has
-no peer yet, a ``udpin`` before the GCS spoke, skips messages and counts them in ``unsent``).  A
-gap a GCS sees is therefore a datagram lost between the sockets: ``send_errors`` here, or the
-receiver's socket buffer overflowing (the kernel's ``Udp: RcvbufErrors``) when it reads slower
-than fast mode sends.  Each socket asks for ``SOCKET_BUFFER_BYTES`` of send and receive buffer
-(the kernel caps it at ``net.core.wmem_max`` / ``rmem_max``; the granted sizes are in ``report()``).
+peer of every endpoint, so every link sees one counter incrementing by one per message (an
+endpoint with no peer yet, a ``udpin`` before a GCS spoke, skips messages and counts them in
+``unsent``).  A gap a GCS sees is therefore a datagram lost between the sockets:
+``send_errors`` here, or the receiver's socket buffer overflowing when it reads slower than fast
+mode sends.
 
 Cost: ``tick`` is called at every IMU sample but returns at once unless a message is due; the
 output and the status it sends are computed only then (callables), so packing runs at the
@@ -44,15 +50,30 @@ message rates only.
 from __future__ import annotations
 
 import math
-import socket
-import struct
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mav2
 
 from archytas.frames import enu_to_ned as _enu_to_ned_array
+from archytas.frames import geodetic_to_ecef
+from nav_computer.horizon import PredictedOutput
+from nav_computer.mavlink import gcs
+from nav_computer.mavlink.endpoints import (
+    SOCKET_BUFFER_BYTES,
+    UdpEndpoint,
+    parse_endpoint,
+    resolve_endpoints,
+)
+from nav_computer.mavlink.fastpack import _FAST_OK, FastPacker, ned_covariance_upper
+from nav_computer.mavlink.inbound import Inbound
+from nav_computer.mavlink.types import GpsRaw, NavStatus, estimator_flags
+from nav_computer.output import TangentPlane, ecef_to_geodetic_scalar
+from nav_computer.params import ParamStore
+
+__all__ = ["MavlinkOut", "NavStatus", "GpsRaw", "estimator_flags", "FastPacker",
+           "ned_covariance_upper", "UdpEndpoint", "parse_endpoint", "resolve_endpoints",
+           "default_endpoints", "enu_to_ned", "SOCKET_BUFFER_BYTES", "MODES"]
 
 
 def enu_to_ned(v_enu) -> tuple[float, float, float]:
@@ -62,18 +83,14 @@ def enu_to_ned(v_enu) -> tuple[float, float, float]:
 
 
 assert enu_to_ned((1.0, 2.0, 3.0)) == tuple(_enu_to_ned_array((1.0, 2.0, 3.0)).tolist())
-from nav_computer.horizon import PredictedOutput
-from nav_computer.output import TangentPlane, ecef_to_geodetic_scalar
-from nav_computer.params import ParamStore
 
 SYSTEM_ID = 1
 COMPONENT_ID = mav2.MAV_COMP_ID_AUTOPILOT1
 DEFAULT_PORT = 14550
-SOCKET_BUFFER_BYTES = 4 << 20
 GPS_UNIX_OFFSET_S = 315_964_800  # 1980-01-06T00:00:00Z in Unix seconds
 DEFAULT_LEAP_S = 18  # GPS - UTC since 2017-01-01 (until a receiver says otherwise)
 UINT32_MAX = 2**32 - 1
-MODES = ("init", "dgps", "standalone", "coasting")  # HEARTBEAT custom_mode = index
+MODES = gcs.MODES
 
 SENSORS = (
     mav2.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -82,160 +99,20 @@ SENSORS = (
     | mav2.MAV_SYS_STATUS_AHRS
     | mav2.MAV_SYS_STATUS_SENSOR_3D_MAG  # the IMU's heading reference
 )
+# the scheduled groups: one slot per group, each message of it sent unless a GCS set its own rate
+GROUPS = {"hb": ("HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME"),
+          "pos": ("GLOBAL_POSITION_INT", "ATTITUDE"),
+          "local": ("LOCAL_POSITION_NED", "LOCAL_POSITION_NED_COV"),
+          "est": ("ESTIMATOR_STATUS",), "vib": ("VIBRATION",)}
+_GROUP_OF = {name: g for g, names in GROUPS.items() for name in names}
+_NEEDS_FIX = frozenset({"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "LOCAL_POSITION_NED_COV",
+                        "VFR_HUD", "ALTITUDE"})
 
 
 def default_endpoints(env: dict[str, str]) -> list[str]:
+    """The bench monitor's endpoint alone (``ARCHYTAS_MAVLINK_PORT``, else 14550)."""
     port = env.get("ARCHYTAS_MAVLINK_PORT") or str(DEFAULT_PORT)
     return [f"udpout:127.0.0.1:{int(port)}"]
-
-
-def parse_endpoint(spec: str) -> tuple[str, str, int]:
-    """``udpout:HOST:PORT`` | ``udpin:HOST:PORT`` | ``udp:HOST:PORT`` -> (kind, host, port);
-    refuses anything off loopback (the bench never talks off this host)."""
-    kind, _, rest = spec.partition(":")
-    host, _, port = rest.rpartition(":")
-    if kind == "udp":
-        kind = "udpin"
-    if kind not in ("udpout", "udpin") or not host or not port.isdigit():
-        raise ValueError(f"MAVLink endpoint {spec!r}: expected udpout:HOST:PORT or udpin:HOST:PORT")
-    if not (host.startswith("127.") or host == "localhost"):
-        raise ValueError(f"MAVLink endpoint {spec!r} is not on loopback (use 127.0.0.1)")
-    return kind, host, int(port)
-
-
-class UdpEndpoint:
-    """One pymavlink-style UDP endpoint; non-blocking."""
-
-    def __init__(self, spec: str):
-        self.spec = spec
-        self.kind, host, port = parse_endpoint(spec)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        if self.kind == "udpin":
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            self.sock.bind((host, port))
-            self.peer: tuple[str, int] | None = None
-        else:
-            self.sock.bind(("127.0.0.1", 0))
-            self.peer = (host, port)
-        for opt in (socket.SO_SNDBUF, socket.SO_RCVBUF):
-            try:
-                self.sock.setsockopt(socket.SOL_SOCKET, opt, SOCKET_BUFFER_BYTES)
-            except OSError:
-                pass
-        self.sndbuf_bytes = self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF)
-        self.rcvbuf_bytes = self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
-        self.sent = 0
-        self.send_errors = 0
-        self.unsent = 0  # no peer yet
-
-    def send(self, buf: bytes) -> None:
-        if self.peer is None:
-            self.unsent += 1
-            return
-        try:
-            self.sock.sendto(buf, self.peer)
-            self.sent += 1
-        except OSError:  # nobody listening (ICMP refused), buffer full: a GCS may come later
-            self.send_errors += 1
-
-    def recv_all(self) -> list[bytes]:
-        out = []
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                break
-            if self.kind == "udpin":
-                self.peer = addr
-            out.append(data)
-        return out
-
-    def close(self) -> None:
-        self.sock.close()
-
-
-@dataclass(frozen=True)
-class NavStatus:
-    """What the node knows about its own health, for HEARTBEAT / SYS_STATUS / ESTIMATOR_STATUS."""
-
-    mode: str  # one of MODES
-    imu_healthy: bool
-    gps_healthy: bool
-    ahrs_healthy: bool
-    comm_errors: int = 0
-    drop_rate: float = 0.0  # fraction of frames rejected, recent
-    pr_test_ratio_max: float = 0.0  # largest pseudorange test ratio of the last epoch
-    sat_excluded: bool = False
-    # wire / sensor health (issue 7: every degraded state flagged, cleared on recovery)
-    accel_healthy: bool | None = None  # None: as imu_healthy
-    gyro_healthy: bool | None = None
-    imu_lost: bool = False  # no IMU sample for > imu_lost_after_s (sim)
-    gnss_lost: bool = False  # no rover epoch for > 1.5 epoch intervals
-    dgps_stale: bool = False  # corrections older than dgps_max_age_s (after some were received)
-    mag_healthy: bool | None = None  # heading reference (MAV_SYS_STATUS_SENSOR_3D_MAG)
-    # vibration metrics (nav_computer.estimators.checks.imu: high-passed per-axis sigma)
-    vibration_accel_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    vibration_gyro_radps: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    vibration_high: bool = False
-    accel_clipping: int = 0  # samples with the accelerometer saturated
-    # protection levels (nav_computer.integrity; NaN: not computed yet, inf: not available) and
-    # the alarm per axis (PL over the operation's alert limit)
-    hpl_m: float = math.nan
-    vpl_m: float = math.nan
-    hpl_alarm: bool = False
-    vpl_alarm: bool = False
-
-
-@dataclass(frozen=True)
-class GpsRaw:
-    """One GNSS epoch as GPS_RAW_INT / GPS2_RAW / NAMED_VALUE_INT carry it."""
-
-    fix_type: int  # GPS_FIX_TYPE_*
-    lat_deg: float
-    lon_deg: float
-    alt_msl_m: float
-    alt_ellipsoid_m: float
-    hdop: float
-    vdop: float
-    ground_speed_mps: float
-    cog_deg: float
-    satellites: int
-    h_acc_m: float
-    v_acc_m: float
-    vel_acc_mps: float
-    dgps_numch: int = 0  # satellites whose pseudorange carried a DGPS correction
-    dgps_age_s: float | None = None  # age of the newest corrections (None: never received)
-    sats_used: int = 0  # fused by the estimator at this epoch
-    sats_excluded: int = 0  # excluded by the integrity checks
-
-
-def estimator_flags(st: NavStatus) -> int:
-    """ESTIMATOR_STATUS.flags from the node's health (PX4 EKF2's meaning of the bits):
-    attitude / velocity / relative position while the INS runs on a live IMU; the absolute
-    position bits only with a GNSS fix fused (dgps / standalone, rover epochs arriving);
-    ``PRED_POS_HORIZ_REL`` alone (no ``POS_HORIZ_ABS``) while coasting on the INS;
-    ``GPS_GLITCH`` while a satellite is excluded; ``ACCEL_ERROR`` when the IMU stream is lost
-    or its status is bad (the solution then coasts on the last sample).  The flags are the
-    estimator's health (PX4's meaning); an operation's integrity availability (a protection
-    level over its alert limit) is announced apart: STATUSTEXT, NAMED_VALUE_FLOAT HPL / VPL and
-    the nav csv's flags, so a level near the limit does not make the estimate look unhealthy."""
-    flags = 0
-    imu_ok = st.imu_healthy and not st.imu_lost
-    if st.ahrs_healthy and imu_ok and st.gyro_healthy is not False:
-        flags |= (mav2.ESTIMATOR_ATTITUDE | mav2.ESTIMATOR_VELOCITY_HORIZ
-                  | mav2.ESTIMATOR_VELOCITY_VERT | mav2.ESTIMATOR_POS_HORIZ_REL
-                  | mav2.ESTIMATOR_PRED_POS_HORIZ_REL)
-        if st.mode in ("dgps", "standalone") and not st.gnss_lost:
-            flags |= (mav2.ESTIMATOR_POS_HORIZ_ABS | mav2.ESTIMATOR_PRED_POS_HORIZ_ABS
-                      | mav2.ESTIMATOR_POS_VERT_ABS)
-    if st.sat_excluded:
-        flags |= mav2.ESTIMATOR_GPS_GLITCH
-    if not imu_ok or st.accel_healthy is False:
-        flags |= mav2.ESTIMATOR_ACCEL_ERROR
-    return flags
 
 
 class _Writer:
@@ -258,82 +135,36 @@ def _clamp_int(x: float, lo: int, hi: int) -> int:
     return max(lo, min(hi, int(round(x))))
 
 
-class FastPacker:
-    """MAVLink 2 framing of one message type without pymavlink's per-message objects, for the
-    50 Hz messages (GLOBAL_POSITION_INT, ATTITUDE): the same bytes as pymavlink's
-    ``MAVLink.send(msg_encode(...))`` (payload by the dialect's own ``struct`` in wire order,
-    trailing zeros stripped, header, CRC-16/MCRF4XX with the message's CRC extra, by pymavlink's
-    ``x25crc``) and the same bookkeeping (seq, packet and byte totals).  Golden test:
-    tests/nav_process/test_mavlink_fastpack.py (byte-identical to pymavlink, parsed by it)."""
-
-    def __init__(self, msg_cls):
-        if any(msg_cls.array_lengths) or "char" in "".join(getattr(msg_cls, "fieldtypes", [])):
-            raise ValueError(f"{msg_cls.msgname}: arrays / strings are not fast-packed")
-        self.name = msg_cls.msgname
-        self.msg_id = msg_cls.id
-        self.crc_extra = bytes([msg_cls.crc_extra])
-        self.payload = msg_cls.unpacker  # struct.Struct of the wire order
-        self.order = tuple(msg_cls.fieldnames.index(f) for f in msg_cls.ordered_fieldnames)
-        self._hdr = struct.Struct("<BBBBBBBHB")
-
-    def frame(self, mav, *args) -> bytes:
-        """The frame of ``msg_encode(*args)`` (arguments in the encode order) at ``mav.seq``."""
-        payload = self.payload.pack(*[args[i] for i in self.order])
-        plen = len(payload)
-        while plen > 1 and payload[plen - 1] == 0:
-            plen -= 1
-        head = self._hdr.pack(0xFD, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
-                              self.msg_id & 0xFFFF, self.msg_id >> 16)
-        body = head[1:] + payload[:plen]
-        crc = mav2.x25crc(body)
-        crc.accumulate(self.crc_extra)
-        return head + payload[:plen] + struct.pack("<H", crc.crc)
-
-
-_FAST_OK = float(mav2.WIRE_PROTOCOL_VERSION) == 2.0
-_ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-_UPPER9 = np.triu_indices(9)
-
-
-def ned_covariance_upper(sol) -> list[float]:
-    """LOCAL_POSITION_NED_COV.covariance: row-major upper triangle (45) of the 9x9 covariance of
-    (x, y, z, vx, vy, vz, ax, ay, az) NED, from a NavSolution's ENU blocks (P_ned = T P_enu T',
-    T the ENU -> NED permutation with the sign of up); acceleration is not estimated: NaN."""
-    full = np.full((9, 9), np.nan)
-    pp = np.asarray(sol.pos_cov_enu_m2, float)
-    vv = np.asarray(sol.vel_cov_enu_m2ps2, float)
-    pv = getattr(sol, "pos_vel_cov_enu_m2ps", None)
-    pv = np.zeros((3, 3)) if pv is None else np.asarray(pv, float)
-    t = _ENU_TO_NED
-    full[:3, :3] = t @ pp @ t.T
-    full[3:6, 3:6] = t @ vv @ t.T
-    full[:3, 3:6] = t @ pv @ t.T
-    full[3:6, :3] = full[:3, 3:6].T
-    return full[_UPPER9].tolist()
+def _value(x):
+    return x() if callable(x) else x
 
 
 class MavlinkOut:
-    """Schedules and sends the message set above; answers the parameter protocol."""
+    """Schedules and sends the message set above; ``poll`` answers what ground stations send."""
 
-    def __init__(self, endpoints: list[str], params: ParamStore, plane: TangentPlane,
+    def __init__(self, endpoints: list, params: ParamStore, plane: TangentPlane,
                  on_param_set: Callable[[str, float], None] | None = None,
                  pos_rate_hz: float = 50.0, local_rate_hz: float = 10.0,
                  status_rate_hz: float = 5.0, start_gps_s: float = 0.0,
                  leap_s: int = DEFAULT_LEAP_S, signing_key: bytes | None = None,
                  on_command: Callable[[object], int] | None = None,
-                 vibration_rate_hz: float = 2.0):
+                 vibration_rate_hz: float = 2.0, allow_unsigned: bool = False,
+                 system_id: int = SYSTEM_ID, component_id: int = COMPONENT_ID):
         from archytas.mavlink_security import CommandAuthenticator, harden, signing_timestamp
 
-        self.endpoints = [UdpEndpoint(s) for s in endpoints]
+        # endpoints named by the caller may be off loopback (resolve_endpoints checked them)
+        self.endpoints = [UdpEndpoint(s, allow_remote=True) for s in endpoints]
         self._writer = _Writer(self.endpoints)
-        self.mav = mav2.MAVLink(self._writer, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
-        self._rx = mav2.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
+        self.system_id, self.component_id = int(system_id), int(component_id)
+        self.mav = mav2.MAVLink(self._writer, srcSystem=self.system_id,
+                                srcComponent=self.component_id)
+        self._rx = mav2.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
         self._rx.robust_parsing = True
-        # MAVLink 2 signing (archytas.mavlink_security): with a key everything sent is signed and
-        # PARAM_SET / COMMAND_LONG / COMMAND_INT are accepted only with a valid signature
-        # (the others reach ``check()`` only to be answered COMMAND_ACK DENIED -- MAVLink's
-        # answer to a refused command -- and are counted in ``auth``; never executed)
-        self.auth = CommandAuthenticator(signing_key, answer_refused=True)
+        # MAVLink 2 signing (archytas.mavlink_security): with a key everything sent is signed;
+        # state-changing messages need a valid signature unless ``allow_unsigned`` (the explicit
+        # opt-out); without a key and without the opt-out they are all refused
+        self.auth = CommandAuthenticator(signing_key, require_signing=not allow_unsigned,
+                                         answer_refused=True)
         if signing_key is not None:
             harden(self._rx)  # pymavlink 2.4.50 records a forged timestamp before checking it
             for m in (self.mav, self._rx):
@@ -342,8 +173,7 @@ class MavlinkOut:
                 m.signing.timestamp = max(m.signing.timestamp, signing_timestamp())
                 m.signing.allow_unsigned_callback = self.auth.allow_unsigned
             self.mav.signing.sign_outgoing = True
-        # COMMAND_LONG / COMMAND_INT handler: returns the MAV_RESULT to acknowledge
-        self.on_command = on_command
+        self.on_command = on_command  # COMMAND_* -> the MAV_RESULT to acknowledge
         self.params = params
         self.plane = plane
         self.on_param_set = on_param_set
@@ -352,15 +182,26 @@ class MavlinkOut:
         self.status_rate_hz = status_rate_hz
         self.start_gps_s = float(start_gps_s)  # sim time 0 in GPS seconds
         self.leap_s = int(leap_s)  # GPS - UTC [s]; the node updates it from RXM-RAWX
-        self._slots: dict[str, int | None] = {"hb": None, "sys": None, "pos": None, "local": None,
-                                              "est": None, "vib": None}
         self._rates = {"hb": 1.0, "pos": pos_rate_hz, "local": local_rate_hz,
                        "est": status_rate_hz, "vib": vibration_rate_hz}
+        self._slots: dict[str, int | None] = {k: None for k in self._rates}
+        # per-message schedules: the added GCS messages, and any a GCS set an interval for
+        # (name -> [rate_hz, last slot]); ``_custom``: GCS-set rates (0 = off)
+        self._streams: dict[str, list] = {n: [r, None] for n, r in gcs.DEFAULT_RATES_HZ.items()}
+        self._custom: dict[str, float] = {}
         self._next_due_s = -math.inf  # nothing is due before this sim time (tick's fast exit)
         self.counts: dict[str, int] = {}
-        self.rx_counts: dict[str, int] = {}
+        self.inbound = Inbound(self)
+        self.rx_counts = self.inbound.rx_counts
         self._fast = {"GLOBAL_POSITION_INT": FastPacker(mav2.MAVLink_global_position_int_message),
                       "ATTITUDE": FastPacker(mav2.MAVLink_attitude_message)}
+        self.heights = gcs.Heights()
+        self.home: gcs.Home | None = None
+        self._had_fix = False  # a real solution has been output (position messages may go)
+        self._src: tuple = (None, None, None)  # (sim_t_s, out, status) of the last tick
+        self._last_gps: tuple[float, GpsRaw] | None = None
+        self._geo_of: tuple = (None, None)
+        self._warned_heights = False
 
     # ------------------------------------------------------------------ sending
     def _send(self, msg) -> None:
@@ -389,6 +230,10 @@ class MavlinkOut:
             if last is None:
                 return  # something was never sent: check at every tick
             nxt = min(nxt, (last + 1 - 1e-6) / rate - 1e-9)
+        for rate, last in self._streams.values():
+            if last is None:
+                return
+            nxt = min(nxt, (last + 1 - 1e-6) / rate - 1e-9)
         self._next_due_s = nxt
 
     def tick(self, sim_t_s: float, out, status) -> None:
@@ -396,43 +241,174 @@ class MavlinkOut:
 
         ``out`` (PredictedOutput | None) and ``status`` (NavStatus) may be given as values or as
         zero-argument callables; callables are called only when a message needs them."""
+        self._src = (sim_t_s, out, status)
         if sim_t_s < self._next_due_s:
             return
         ms = _clamp_int(sim_t_s * 1000.0, 0, 2**32 - 1)
-        st = None
-        due, slot = _due(sim_t_s, self._slots["hb"], 1.0)
-        if due:
-            self._slots["hb"] = slot
-            st = status() if callable(status) else status
-            self._heartbeat(st)
-            self._sys_status(st)
-            self._system_time(sim_t_s, ms)
-        o = out() if callable(out) else out
-        if o is None:
-            return
-        due, slot = _due(sim_t_s, self._slots["pos"], self.pos_rate_hz)
-        if due:
-            self._slots["pos"] = slot
-            self._global_position(ms, o)
-            self._attitude(ms, o)
-        due, slot = _due(sim_t_s, self._slots["local"], self.local_rate_hz)
-        if due:
-            self._slots["local"] = slot
-            self._local_position(ms, o)
-            self._local_position_cov(sim_t_s, o)
-        due, slot = _due(sim_t_s, self._slots["est"], self.status_rate_hz)
-        if due:
-            self._slots["est"] = slot
-            if st is None:
-                st = status() if callable(status) else status
-            self._estimator_status(sim_t_s, o, st)
-        due, slot = _due(sim_t_s, self._slots["vib"], self._rates["vib"])
-        if due:
-            self._slots["vib"] = slot
-            if st is None:
-                st = status() if callable(status) else status
-            self._vibration(sim_t_s, st)
+        cache: dict[str, object] = {}
+
+        def st():
+            if "st" not in cache:
+                cache["st"] = _value(status)
+            return cache["st"]
+
+        def o():
+            if "o" not in cache:
+                cache["o"] = _value(out)
+                self._latch_fix(cache["o"])
+            return cache["o"]
+
+        custom = self._custom
+        for group, names in GROUPS.items():
+            if group != "hb" and o() is None:
+                break
+            due, slot = _due(sim_t_s, self._slots[group], self._rates[group])
+            if not due:
+                continue
+            self._slots[group] = slot
+            for name in names:
+                if name not in custom:
+                    self._produce(name, sim_t_s, ms, o if group != "hb" else None, st)
+        for name, sched in self._streams.items():
+            due, slot = _due(sim_t_s, sched[1], sched[0])
+            if due:
+                sched[1] = slot
+                self._produce(name, sim_t_s, ms, o, st)
         self._update_next_due()
+
+    def _latch_fix(self, o) -> None:
+        if not self._had_fix and o is not None and "initialising" not in o.horizon.flags:
+            self._had_fix = True
+
+    def _produce(self, name: str, t: float, ms: int, o, st) -> bool:
+        """Send ``name`` now from the output / status getters; False when it has no content yet
+        (no solution, no home, no GNSS epoch)."""
+        if name == "HEARTBEAT":
+            self._heartbeat(st())
+        elif name == "SYS_STATUS":
+            self._sys_status(st())
+        elif name == "SYSTEM_TIME":
+            self._system_time(t, ms)
+        elif name == "EXTENDED_SYS_STATE":
+            self._send(gcs.extended_sys_state(self.mav))
+        elif name == "AUTOPILOT_VERSION":
+            self._send(gcs.autopilot_version(self.mav))
+        elif name == "HOME_POSITION":
+            if self.home is None:
+                return False
+            self._send(gcs.home_position(self.mav, self.home, _clamp_int(t * 1e6, 0, 2**63 - 1)))
+        elif name in ("GPS_RAW_INT", "GPS2_RAW"):
+            if self._last_gps is None:
+                return False
+            self._gps_messages(*self._last_gps, only=name)
+        elif name == "VIBRATION":
+            self._vibration(t, st())
+        else:
+            out = o() if o is not None else None
+            if out is None or (name in _NEEDS_FIX and not self._had_fix):
+                return False
+            if name == "GLOBAL_POSITION_INT":
+                self._global_position(ms, out)
+            elif name == "ATTITUDE":
+                self._attitude(ms, out)
+            elif name == "LOCAL_POSITION_NED":
+                self._local_position(ms, out)
+            elif name == "LOCAL_POSITION_NED_COV":
+                self._local_position_cov(t, out)
+            elif name == "ESTIMATOR_STATUS":
+                self._estimator_status(t, out, st())
+            elif name == "VFR_HUD":
+                self._vfr_hud(out)
+            elif name == "ALTITUDE":
+                self._altitude(t, out)
+            else:
+                return False
+        return True
+
+    # ------------------------------------------------------------------ requests (inbound)
+    def _request_getters(self):
+        t, out, status = self._src
+        if t is None:
+            return None
+        cache: dict[str, object] = {}
+
+        def o():
+            if "o" not in cache:
+                cache["o"] = _value(out)
+                self._latch_fix(cache["o"])
+            return cache["o"]
+
+        return t, o, lambda: _value(status)
+
+    def can_send_now(self, name: str) -> bool:
+        if name in ("AUTOPILOT_VERSION", "EXTENDED_SYS_STATE"):
+            return True
+        if name == "HOME_POSITION":
+            return self.home is not None
+        if name in ("GPS_RAW_INT", "GPS2_RAW"):
+            return self._last_gps is not None
+        g = self._request_getters()
+        if g is None:
+            return False
+        if name in ("HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "VIBRATION"):
+            return True
+        out = g[1]()
+        return out is not None and (name not in _NEEDS_FIX or self._had_fix)
+
+    def send_now(self, name: str) -> bool:
+        """One ``name`` at once (REQUEST_MESSAGE), from the last tick's sources."""
+        g = self._request_getters()
+        if g is None:
+            t, o, st = (0.0, (lambda: None), (lambda: None))
+        else:
+            t, o, st = g
+        return self._produce(name, t, _clamp_int(t * 1000.0, 0, UINT32_MAX), o, st)
+
+    def set_rate(self, name: str, rate_hz: float | None) -> None:
+        """SET_MESSAGE_INTERVAL: ``rate_hz`` (0 = off) or None (the default back)."""
+        if rate_hz is None:
+            self._custom.pop(name, None)
+            if name in gcs.DEFAULT_RATES_HZ:
+                self._streams[name] = [gcs.DEFAULT_RATES_HZ[name], None]
+            else:
+                self._streams.pop(name, None)
+        else:
+            self._custom[name] = rate_hz
+            if rate_hz > 0:
+                self._streams[name] = [rate_hz, None]
+            else:
+                self._streams.pop(name, None)
+        self._next_due_s = -math.inf
+
+    def interval_us(self, name: str) -> int:
+        """MESSAGE_INTERVAL.interval_us: -1 off, 0 not sent on a schedule."""
+        if name in self._custom:
+            r = self._custom[name]
+        elif name in _GROUP_OF:
+            r = self._rates[_GROUP_OF[name]]
+        elif name in gcs.DEFAULT_RATES_HZ:
+            r = gcs.DEFAULT_RATES_HZ[name]
+        else:
+            return 0
+        return -1 if r <= 0 else _clamp_int(1e6 / r, 0, 2**31 - 1)
+
+    def params_value(self, param_id: str) -> float:
+        return self.params.get(param_id) if param_id in self.params.ids() else 0.0
+
+    # ------------------------------------------------------------------ messages
+    def _geodetic(self, out: PredictedOutput) -> tuple[float, float, float, float]:
+        """(lat_deg, lon_deg, h_ellipsoid_m, h_msl_m) of the output (cached per output)."""
+        if self._geo_of[0] is out:
+            return self._geo_of[1]
+        lat, lon, alt = ecef_to_geodetic_scalar(*self.plane.pos_ecef(out.pos_enu_m).tolist())
+        lat_d, lon_d = math.degrees(float(lat)), math.degrees(float(lon))
+        msl = self.heights.msl_m(float(alt), lat_d, lon_d)
+        if self.heights.grid is None and not self._warned_heights:
+            self._warned_heights = True
+            self.statustext(mav2.MAV_SEVERITY_WARNING, "no geoid grid: MSL = ellipsoid height")
+        g = (lat_d, lon_d, float(alt), msl)
+        self._geo_of = (out, g)
+        return g
 
     def _vibration(self, sim_t_s: float, st: NavStatus) -> None:
         va = st.vibration_accel_mps2
@@ -455,8 +431,8 @@ class MavlinkOut:
         else:
             state = mav2.MAV_STATE_ACTIVE
         self._send(self.mav.heartbeat_encode(
-            mav2.MAV_TYPE_FIXED_WING, mav2.MAV_AUTOPILOT_GENERIC,
-            mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODES.index(st.mode), state))
+            gcs.VEHICLE_TYPE, gcs.AUTOPILOT, mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            gcs.custom_mode(st.mode), state))
 
     def _sys_status(self, st: NavStatus) -> None:
         health = 0
@@ -477,14 +453,14 @@ class MavlinkOut:
             0, 0, 0, 0))
 
     def _global_position(self, ms: int, out: PredictedOutput) -> None:
-        lat, lon, alt = ecef_to_geodetic_scalar(*self.plane.pos_ecef(out.pos_enu_m).tolist())
+        lat, lon, _, msl = self._geodetic(out)
         v_ned = enu_to_ned(out.vel_enu_mps)  # the one ENU -> NED conversion (velocity)
         rel = out.pos_enu_m[2]
         self._send_fast(
             "GLOBAL_POSITION_INT",
-            ms, _clamp_int(math.degrees(float(lat)) * 1e7, -900000000, 900000000),
-            _clamp_int(math.degrees(float(lon)) * 1e7, -1800000000, 1800000000),
-            _clamp_int(float(alt) * 1000.0, -2**31, 2**31 - 1),  # WGS-84 height (no geoid model)
+            ms, _clamp_int(lat * 1e7, -900000000, 900000000),
+            _clamp_int(lon * 1e7, -1800000000, 1800000000),
+            _clamp_int(msl * 1000.0, -2**31, 2**31 - 1),
             _clamp_int(rel * 1000.0, -2**31, 2**31 - 1),
             _clamp_int(v_ned[0] * 100.0, -32768, 32767), _clamp_int(v_ned[1] * 100.0, -32768, 32767),
             _clamp_int(v_ned[2] * 100.0, -32768, 32767),
@@ -509,6 +485,17 @@ class MavlinkOut:
             *p, *v, 0.0, 0.0, 0.0,
             ned_covariance_upper(out.horizon)))
 
+    def _vfr_hud(self, out: PredictedOutput) -> None:
+        _, _, _, msl = self._geodetic(out)
+        ve, vn, vu = (float(x) for x in out.vel_enu_mps)
+        self._send(gcs.vfr_hud(self.mav, math.hypot(ve, vn), math.degrees(out.yaw_rad) % 360.0,
+                              msl, vu))
+
+    def _altitude(self, sim_t_s: float, out: PredictedOutput) -> None:
+        _, _, _, msl = self._geodetic(out)
+        self._send(gcs.altitude(self.mav, _clamp_int(sim_t_s * 1e6, 0, 2**63 - 1), msl,
+                               float(out.pos_enu_m[2]), self.home))
+
     def _estimator_status(self, sim_t_s: float, out: PredictedOutput, st: NavStatus) -> None:
         cov = np.asarray(out.horizon.pos_cov_enu_m2, float)
         h_acc = math.sqrt(max(0.0, cov[0, 0] + cov[1, 1]))
@@ -525,13 +512,24 @@ class MavlinkOut:
             self._send(self.mav.named_value_float_encode(ms, b"VPL", float(st.vpl_m)))
 
     def gps_raw(self, sim_t_s: float, g: GpsRaw) -> None:
-        """GPS_RAW_INT, GPS2_RAW and the NAMED_VALUE_INTs, called at every GNSS epoch."""
+        """GPS_RAW_INT, GPS2_RAW and the NAMED_VALUE_INTs, called at every GNSS epoch; the first
+        epoch with a fix sets home (HOME_POSITION sent at once)."""
+        self._last_gps = (sim_t_s, g)
+        if self.home is None and g.fix_type >= mav2.GPS_FIX_TYPE_3D_FIX:
+            ecef = geodetic_to_ecef(math.radians(g.lat_deg), math.radians(g.lon_deg),
+                                    g.alt_ellipsoid_m)
+            ned = enu_to_ned(self.plane.pos_enu(np.asarray(ecef, float)))
+            self.home = gcs.Home(g.lat_deg, g.lon_deg, g.alt_msl_m, ned, sim_t_s)
+            self._produce("HOME_POSITION", sim_t_s, 0, None, None)
+        self._gps_messages(sim_t_s, g)
+
+    def _gps_messages(self, sim_t_s: float, g: GpsRaw, only: str | None = None) -> None:
         t_us = _clamp_int(sim_t_s * 1e6, 0, 2**63 - 1)
         lat = _clamp_int(g.lat_deg * 1e7, -900000000, 900000000)
         lon = _clamp_int(g.lon_deg * 1e7, -1800000000, 1800000000)
         alt = _clamp_int(g.alt_msl_m * 1000.0, -2**31, 2**31 - 1)
-        eph = _clamp_int(g.hdop * 100.0, 0, 65534)
-        epv = _clamp_int(g.vdop * 100.0, 0, 65534)
+        eph = _clamp_int(g.hdop * 100.0, 0, 65535)  # UINT16_MAX: unknown (no fix)
+        epv = _clamp_int(g.vdop * 100.0, 0, 65535)
         vel = _clamp_int(g.ground_speed_mps * 100.0, 0, 65534)
         cog = _clamp_int((g.cog_deg % 360.0) * 100.0, 0, 35999)
         sats = _clamp_int(g.satellites, 0, 254)
@@ -539,103 +537,55 @@ class MavlinkOut:
         h_acc = _clamp_int(g.h_acc_m * 1000.0, 0, UINT32_MAX)
         v_acc = _clamp_int(g.v_acc_m * 1000.0, 0, UINT32_MAX)
         vel_acc = _clamp_int(g.vel_acc_mps * 1000.0, 0, UINT32_MAX)
-        self._send(self.mav.gps_raw_int_encode(t_us, g.fix_type, lat, lon, alt, eph, epv, vel, cog,
-                                               sats, alt_e, h_acc, v_acc, vel_acc, 0, 0))
-        age_ms = UINT32_MAX if g.dgps_age_s is None else _clamp_int(
-            max(0.0, g.dgps_age_s) * 1000.0, 0, UINT32_MAX)
-        self._send(self.mav.gps2_raw_encode(t_us, g.fix_type, lat, lon, alt, eph, epv, vel, cog,
-                                            sats, _clamp_int(g.dgps_numch, 0, 255), age_ms, 0,
-                                            alt_e, h_acc, v_acc, vel_acc, 0))
-        ms = _clamp_int(sim_t_s * 1000.0, 0, UINT32_MAX)
-        self._send(self.mav.named_value_int_encode(ms, b"SATS_USED", int(g.sats_used)))
-        self._send(self.mav.named_value_int_encode(ms, b"SATS_EXCL", int(g.sats_excluded)))
+        if only in (None, "GPS_RAW_INT"):
+            self._send(self.mav.gps_raw_int_encode(t_us, g.fix_type, lat, lon, alt, eph, epv, vel,
+                                                  cog, sats, alt_e, h_acc, v_acc, vel_acc, 0, 0))
+        if only in (None, "GPS2_RAW"):
+            age_ms = UINT32_MAX if g.dgps_age_s is None else _clamp_int(
+                max(0.0, g.dgps_age_s) * 1000.0, 0, UINT32_MAX)
+            self._send(self.mav.gps2_raw_encode(t_us, g.fix_type, lat, lon, alt, eph, epv, vel,
+                                               cog, sats, _clamp_int(g.dgps_numch, 0, 255),
+                                               age_ms, 0, alt_e, h_acc, v_acc, vel_acc, 0))
+        if only is None:
+            ms = _clamp_int(sim_t_s * 1000.0, 0, UINT32_MAX)
+            self._send(self.mav.named_value_int_encode(ms, b"SATS_USED", int(g.sats_used)))
+            self._send(self.mav.named_value_int_encode(ms, b"SATS_EXCL", int(g.sats_excluded)))
 
     def statustext(self, severity: int, text: str) -> None:
         self._send(self.mav.statustext_encode(severity, text[:50].encode()))
 
-    # ------------------------------------------------------------------ parameters
-    def _param_value(self, param_id: str) -> None:
+    # ------------------------------------------------------------------ parameters, commands
+    def param_value(self, param_id: str) -> None:
         spec = self.params.spec(param_id)
         self._send(self.mav.param_value_encode(
             param_id.encode(), self.params.get(param_id), spec.mav_type, len(self.params),
             self.params.index(param_id)))
 
+    def command_ack(self, m, result: int) -> None:
+        self._send(self.mav.command_ack_encode(int(m.command) & 0xFFFF, int(result), 0, 0,
+                                              m.get_srcSystem(), m.get_srcComponent()))
+
     def poll(self) -> list[tuple[str, float]]:
-        """Read what GCSs sent; answer the parameter protocol.  Returns parameters changed."""
-        changed: list[tuple[str, float]] = []
-        for ep in self.endpoints:
-            for data in ep.recv_all():
-                try:
-                    msgs = self._rx.parse_buffer(data) or []
-                except mav2.MAVError:
-                    self.rx_counts["BAD_DATA"] = self.rx_counts.get("BAD_DATA", 0) + 1
-                    continue
-                for m in msgs:
-                    changed.extend(self._handle(m))
-        return changed
-
-    def _for_us(self, m) -> bool:
-        return getattr(m, "target_system", SYSTEM_ID) in (0, SYSTEM_ID) and getattr(
-            m, "target_component", COMPONENT_ID) in (0, COMPONENT_ID)
-
-    def _handle(self, m) -> list[tuple[str, float]]:
-        name = m.get_type()
-        self.rx_counts[name] = self.rx_counts.get(name, 0) + 1
-        if not self._for_us(m):
-            return []
-        if name in ("PARAM_SET", "COMMAND_LONG", "COMMAND_INT") and not self.auth.check(m).accept:
-            if name != "PARAM_SET":  # a refused command is answered DENIED; a PARAM_SET ignored
-                self._command_ack(m.command, mav2.MAV_RESULT_DENIED)
-            return []
-        if name in ("COMMAND_LONG", "COMMAND_INT"):
-            result = mav2.MAV_RESULT_UNSUPPORTED
-            if self.on_command is not None:
-                try:
-                    result = int(self.on_command(m))
-                except Exception:  # noqa: BLE001 -- a command never stops navigation
-                    result = mav2.MAV_RESULT_FAILED
-            self._command_ack(m.command, result)
-            return []
-        if name == "PARAM_REQUEST_LIST":
-            for pid in self.params.ids():
-                self._param_value(pid)
-        elif name == "PARAM_REQUEST_READ":
-            ids = self.params.ids()
-            if 0 <= m.param_index < len(ids):
-                self._param_value(ids[m.param_index])
-            elif m.param_id in ids:
-                self._param_value(m.param_id)
-        elif name == "PARAM_SET":
-            pid = m.param_id
-            try:
-                value = self.params.set(pid, float(m.param_value))
-            except KeyError:
-                self.statustext(mav2.MAV_SEVERITY_WARNING, f"PARAM_SET: unknown {pid}")
-                return []
-            except ValueError as exc:
-                self.statustext(mav2.MAV_SEVERITY_WARNING, f"PARAM_SET refused: {exc}"[:50])
-                self._param_value(pid)
-                return []
-            if self.on_param_set is not None:
-                self.on_param_set(pid, value)
-            self._param_value(pid)
-            return [(pid, value)]
-        return []
-
-    def _command_ack(self, command: int, result: int) -> None:
-        self._send(self.mav.command_ack_encode(int(command) & 0xFFFF, int(result)))
+        """Read what GCSs sent and answer it (``inbound``).  Returns parameters changed."""
+        return self.inbound.poll()
 
     def send_status_now(self, status) -> None:
         """HEARTBEAT + SYS_STATUS at once (a health change is not held back to the 1 Hz slot)."""
-        st = status() if callable(status) else status
+        st = _value(status)
         self._heartbeat(st)
         self._sys_status(st)
 
     def link_report(self) -> list[dict]:
-        return [{"endpoint": e.spec, "sent": e.sent, "send_errors": e.send_errors,
-                 "unsent_no_peer": e.unsent, "sndbuf_bytes": e.sndbuf_bytes,
-                 "rcvbuf_bytes": e.rcvbuf_bytes} for e in self.endpoints]
+        return [e.report() for e in self.endpoints]
+
+    def gcs_report(self) -> dict:
+        """What the ground stations did: handler errors, rates they set, home, heights."""
+        return {"handler_errors": dict(self.inbound.errors),
+                "last_handler_error": self.inbound.last_error,
+                "rates_set_hz": dict(self._custom), "home_set": self.home is not None,
+                "heights": self.heights.source, "heights_error": self.heights.error}
 
     def close(self) -> None:
         for e in self.endpoints:
             e.close()
+

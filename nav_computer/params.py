@@ -46,6 +46,9 @@ class NavParams:
     elev_mask_deg: float = 5.0  # satellites below are not given to the estimator
     standalone_sigma_m: float = 5.0  # added (rss) to a standalone pseudorange's 1-sigma
     dgps_sigma_m: float = 0.0  # added (rss) to a DGPS-corrected pseudorange's modelled 1-sigma
+    # MAVLink link (nav_computer.mavlink): MAV_CMD_INJECT_FAILURE is DENIED unless this is set
+    # (PX4's SYS_FAILURE_EN; setting it is itself a signed PARAM_SET)
+    failure_inject_enabled: bool = False
 
 
 NAV_IDS: dict[str, str] = {
@@ -57,6 +60,7 @@ NAV_IDS: dict[str, str] = {
     "elev_mask_deg": "NAV_ELEV_MASK",
     "standalone_sigma_m": "NAV_SA_SIG_M",
     "dgps_sigma_m": "NAV_DGPS_SIG_M",
+    "failure_inject_enabled": "SYS_FAILURE_EN",
 }
 # (lo, hi) accepted by PARAM_SET, per NavParams field
 NAV_RANGES: dict[str, tuple[float, float]] = {
@@ -68,6 +72,7 @@ NAV_RANGES: dict[str, tuple[float, float]] = {
     "elev_mask_deg": (0.0, 60.0),
     "standalone_sigma_m": (0.0, 1000.0),
     "dgps_sigma_m": (0.0, 1000.0),
+    "failure_inject_enabled": (0.0, 1.0),
 }
 
 

@@ -6,8 +6,10 @@ watchdog, the IMU checks and the protection levels."""
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mav2
 
 from archytas.contracts.ubx import NavPvt
 from archytas.frames import ecef_to_geodetic
@@ -17,7 +19,8 @@ from nav_computer.drivers.rtcm import RtcmDriver
 from nav_computer.drivers.ubx import UbxDriver
 from nav_computer.estimators.checks.imu import ImuChecks
 from nav_computer.integrity import IntegrityAlarm, ProtectionLevels
-from nav_computer.mavlink_out import GpsRaw, NavStatus
+from nav_computer.mavlink.gcs import Heights
+from nav_computer.mavlink.types import GpsRaw, NavStatus
 from nav_computer.output import TangentPlane
 from nav_computer.types import GnssEpoch, NavSolution
 
@@ -60,22 +63,41 @@ def nav_status(*, mode: str, sol: NavSolution | None, imu_drv: CanImuDriver, ubx
     )
 
 
+@lru_cache(maxsize=1)
+def _heights() -> Heights:
+    """The EGM96 grid, read once per process (``archytas.geoid``)."""
+    return Heights()
+
+
+def solution_is_real(sol: NavSolution) -> bool:
+    """The estimator has initialised and its position is finite."""
+    return "initialising" not in sol.flags and bool(np.all(np.isfinite(sol.pos_ecef_m)))
+
+
 def gps_raw(epoch: GnssEpoch, sol: NavSolution, pvt: NavPvt | None, plane: TangentPlane,
             correction_age_s: float | None) -> GpsRaw:
     """The epoch's fix: the receiver's own (NAV-PVT) when there is one, else the solution's;
-    the DOPs of the satellites offered, the DGPS figures of the corrector."""
-    hdop, vdop = dops(epoch, np.asarray(sol.pos_ecef_m, float))
-    fix = 4 if epoch.differential else 3  # GPS_FIX_TYPE_DGPS / GPS_FIX_TYPE_3D
-    cov = np.asarray(sol.pos_cov_enu_m2, float)
+    the DOPs of the satellites offered, the DGPS figures of the corrector.  Before the first
+    real solution: GPS_FIX_TYPE_NO_FIX with no position (lat/lon/alt 0, DOPs and accuracies
+    unknown), as a receiver without a fix reports.  Heights: MSL from the receiver's hMSL, or
+    the solution's ellipsoid height less the EGM96 undulation."""
     numch = len(epoch.sats) if epoch.differential else 0
     used, excluded = len(sol.sats_used), len(sol.sats_excluded)
+    if not solution_is_real(sol):
+        return GpsRaw(mav2.GPS_FIX_TYPE_NO_FIX, 0.0, 0.0, 0.0, 0.0, math.inf, math.inf, 0.0,
+                      0.0, len(epoch.sats), 0.0, 0.0, 0.0, numch, correction_age_s, used,
+                      excluded)
+    hdop, vdop = dops(epoch, np.asarray(sol.pos_ecef_m, float))
+    fix = mav2.GPS_FIX_TYPE_DGPS if epoch.differential else mav2.GPS_FIX_TYPE_3D_FIX
+    cov = np.asarray(sol.pos_cov_enu_m2, float)
     if pvt is not None:
         return GpsRaw(fix, pvt.lat_deg, pvt.lon_deg, pvt.hmsl_m, pvt.height_m, hdop, vdop,
                       pvt.g_speed_mps, pvt.head_mot_deg, len(epoch.sats), pvt.h_acc_m,
                       pvt.v_acc_m, pvt.s_acc_mps, numch, correction_age_s, used, excluded)
     lat, lon, alt = ecef_to_geodetic(sol.pos_ecef_m)
+    lat_d, lon_d = math.degrees(float(lat)), math.degrees(float(lon))
     v = plane.vec_enu(sol.vel_ecef_mps)
-    return GpsRaw(fix, math.degrees(float(lat)), math.degrees(float(lon)), float(alt),
+    return GpsRaw(fix, lat_d, lon_d, _heights().msl_m(float(alt), lat_d, lon_d),
                   float(alt), hdop, vdop, float(math.hypot(v[0], v[1])),
                   math.degrees(math.atan2(v[0], v[1])), len(epoch.sats),
                   math.sqrt(max(0.0, cov[0, 0] + cov[1, 1])), math.sqrt(max(0.0, cov[2, 2])),

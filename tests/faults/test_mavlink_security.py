@@ -210,6 +210,7 @@ def _nav(tmp_path, gcs_port: int, key: bytes | None, sink, extra: list[str] = ()
     nc = NavComputer(sc, "fake", tmp_path, estimator=FakeEstimator(pl.origin_ecef_m, pl.r_enu_ecef),
                      signing_key=key, fault_sink=sink,
                      mavlink_endpoints=[f"udpout:127.0.0.1:{gcs_port}", *extra])
+    nc.params.set("SYS_FAILURE_EN", 1.0)  # fault injection enabled (off by default)
     feed(nc, WireSim(sc).wires(1.2))  # the nav computer speaks first (udpin learns its address)
     return sc, nc
 

@@ -45,7 +45,8 @@ def link(tmp_path):
     pl = TangentPlane(sc.origin.lat_rad, sc.origin.lon_rad, sc.origin.alt_m)
     fe = FakeEstimator(pl.origin_ecef_m, pl.r_enu_ecef)
     nc = NavComputer(sc, "fake", tmp_path, estimator=fe,
-                     mavlink_endpoints=[f"udpout:127.0.0.1:{port}"])
+                     mavlink_endpoints=[f"udpout:127.0.0.1:{port}"],
+                     mavlink_allow_unsigned=True)  # the explicit opt-out: no key in this test
     yield nc, sim, gcs
     nc.close()
     gcs.close()

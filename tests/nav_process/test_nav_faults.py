@@ -36,8 +36,12 @@ def _nc(tmp_path, port, key=None, sink=None):
     sc = scenario()
     pl = TangentPlane(sc.origin.lat_rad, sc.origin.lon_rad, sc.origin.alt_m)
     fe = FakeEstimator(pl.origin_ecef_m, pl.r_enu_ecef)
-    return sc, NavComputer(sc, "fake", tmp_path, estimator=fe, signing_key=key, fault_sink=sink,
-                           mavlink_endpoints=[f"udpout:127.0.0.1:{port}"])
+    # without a key the explicit unsigned opt-out; fault injection enabled (SYS_FAILURE_EN)
+    nc = NavComputer(sc, "fake", tmp_path, estimator=fe, signing_key=key, fault_sink=sink,
+                     mavlink_endpoints=[f"udpout:127.0.0.1:{port}"],
+                     mavlink_allow_unsigned=key is None)
+    nc.params.set("SYS_FAILURE_EN", 1.0)
+    return sc, nc
 
 
 def _exchange(nc, gcs, send, want: str, timeout_s: float = 3.0):

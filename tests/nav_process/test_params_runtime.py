@@ -31,7 +31,8 @@ def test_gate_sigma_over_mavlink_changes_gating(tmp_path, estimator):
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
     sc = scenario()
     sim = WireSim(sc, code_noise_m=0.5, noise_seed=3)  # innovations of ~0.5 m
-    nc = NavComputer(sc, estimator, tmp_path, mavlink_endpoints=[f"udpout:127.0.0.1:{port}"])
+    nc = NavComputer(sc, estimator, tmp_path, mavlink_endpoints=[f"udpout:127.0.0.1:{port}"],
+                     mavlink_allow_unsigned=True)  # the explicit opt-out: no key in this test
     ev = sim.wires(14.0, imu_rate_hz=100.0)
     t_set = sim.t0 + 8.5
     # GIVEN 8.5 s of flight with the default 5-sigma gate
