@@ -7,10 +7,11 @@
                       ``PEER_TIMEOUT_S`` (wall) stops receiving; at most ``MAX_PEERS`` peers are
                       kept.
 
-Addresses are parsed (``ipaddress``), never compared as string prefixes.  A non-loopback address
+Addresses are IPv4 literals parsed by ``ipaddress`` (never compared as string prefixes, never
+resolved by DNS; ``localhost`` is 127.0.0.1).  A non-loopback address
 is refused unless the caller allows it (``allow_remote``): the endpoints a user names explicitly
 (scenario ``[nav] mavlink_out``, ``ARCHYTAS_MAVLINK_OUT``, ``--mavlink``) may leave this host;
-the bench's defaults never do.  ``localhost`` resolves to 127.0.0.1.
+the bench's defaults never do.
 
 Where the endpoint list comes from (``resolve_endpoints``), first match wins for the user part:
 ``--mavlink`` arguments, else ``ARCHYTAS_MAVLINK_OUT`` (comma-separated; ``none`` = no user
@@ -47,16 +48,15 @@ class EndpointSpec:
 
 
 def _address(host: str, spec: str) -> str:
+    """An IPv4 address literal (or ``localhost``); host names are refused rather than resolved
+    (no DNS at start-up, and what is checked is what is used)."""
     if host == "localhost":
         return "127.0.0.1"
     try:
         return str(ipaddress.IPv4Address(host))
     except ValueError:
-        pass
-    try:  # a host name: resolved once, here
-        return socket.gethostbyname(host)
-    except OSError as exc:
-        raise ValueError(f"MAVLink endpoint {spec!r}: cannot resolve {host!r} ({exc})") from None
+        raise ValueError(f"MAVLink endpoint {spec!r}: {host!r} is not an IPv4 address "
+                         "(give the address, e.g. 127.0.0.1)") from None
 
 
 def parse_endpoint(spec: str, allow_remote: bool = False) -> EndpointSpec:

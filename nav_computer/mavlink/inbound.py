@@ -1,6 +1,8 @@
 """What ground stations send the navigation computer, and the answers.
 
-Every datagram is parsed by one pymavlink parser (MAVLink 2 ``common``; signatures checked with
+Every datagram is parsed, from a clean parser state (MAVLink on UDP never splits a frame across
+datagrams, so a sender's broken frame cannot swallow the next sender's message), by one
+pymavlink parser (MAVLink 2 ``common``; signatures checked with
 ``archytas.mavlink_security``'s verify-first check when a key is configured).  Its sender becomes
 a peer of the endpoint it arrived on (``endpoints.UdpEndpoint.heard``), marked signed when the
 message carried a valid signature.
@@ -36,6 +38,14 @@ LOG_FIRST = 5
 FAILURE_ENABLE_PARAM = "SYS_FAILURE_EN"
 
 
+def _reset(rx) -> None:
+    """A pymavlink parser back to "expecting a new frame" (its own initial state)."""
+    rx.buf = bytearray()
+    rx.buf_index = 0
+    rx.expected_length = mav2.HEADER_LEN_V1 + 2
+    rx.have_prefix_error = False
+
+
 class Inbound:
     def __init__(self, out: MavlinkOut) -> None:
         self.out = out
@@ -50,11 +60,11 @@ class Inbound:
         out = self.out
         for ep in out.endpoints:
             for data, addr in ep.recv_all():
+                _reset(out._rx)  # a frame never spans datagrams: one sender's junk stays its own
                 try:
                     msgs = out._rx.parse_buffer(data) or []
                 except Exception as exc:  # noqa: BLE001 -- a datagram never stops navigation
                     self._error("PARSE", exc)
-                    out._rx.buf, out._rx.buf_index = bytearray(), 0
                     continue
                 for m in msgs:
                     name = m.get_type()

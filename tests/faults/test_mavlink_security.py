@@ -375,3 +375,144 @@ def test_fault_cli_sends_signed_inject_failure(tmp_path, monkeypatch, capsys):
         assert nc.mav.auth.refused == {"bad_signature:COMMAND_LONG": 1} and len(sent) == 1
     finally:
         nc.close()
+
+
+# ------------------------------------------------------------------ authenticated by default:
+# reads answered to anyone, state changes need the key (or the explicit unsigned opt-out)
+
+def _link(tmp_path, **kw):
+    from tests.helpers.gcs_client import GcsLink
+
+    lk = GcsLink(tmp_path, **kw)
+    return lk
+
+
+def test_without_key_and_without_opt_out_every_state_change_is_refused(tmp_path):
+    # GIVEN a nav computer with no key and no ARCHYTAS_MAVLINK_UNSIGNED (the default)
+    sent: list[bytes] = []
+    lk = _link(tmp_path, fault_sink=sent.append)
+    try:
+        gcs = lk.client()
+        lk.fly(1.5)
+        pid = "NAV_DGPS_MAXAGE"
+        before = lk.nc.params.get(pid)
+        # WHEN an unsigned GCS sets a parameter, enables and injects a failure
+        lk.mark(gcs)
+        gcs.mav.param_set_send(1, 1, pid.encode(), before - 5.0, mav.MAV_PARAM_TYPE_REAL32)
+        pv = lk.wait_for(gcs, "PARAM_VALUE", lambda m: m.param_id == pid)
+        ack = lk.command(gcs, mav.MAV_CMD_INJECT_FAILURE, mav.FAILURE_UNIT_SENSOR_GPS,
+                         mav.FAILURE_TYPE_OFF, 1)
+        # THEN the parameter is unchanged (its PARAM_VALUE says so) and the command DENIED
+        assert pv is not None and pv.param_value == pytest.approx(before)
+        assert lk.nc.params.get(pid) == before
+        assert ack is not None and ack.result == mav.MAV_RESULT_DENIED and sent == []
+        assert any("needs signing" in m.text for m in lk.got(gcs, "STATUSTEXT"))
+        refused = lk.nc.mav.auth.stats()["refused"]
+        assert refused == {"no_key:PARAM_SET": 1, "no_key:COMMAND_LONG": 1}
+        # AND the reads a GCS connects with still work: parameter list, REQUEST_MESSAGE
+        lk.mark(gcs)
+        gcs.mav.param_request_read_send(1, 1, pid.encode(), -1)
+        assert lk.wait_for(gcs, "PARAM_VALUE", lambda m: m.param_id == pid) is not None
+        ack = lk.command(gcs, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        assert ack.result == mav.MAV_RESULT_ACCEPTED
+    finally:
+        lk.close()
+
+
+def test_signed_nav_answers_unsigned_reads_and_takes_only_signed_writes(tmp_path):
+    key = passphrase_to_key("archytas-bench")
+    lk = _link(tmp_path, key=key)
+    try:
+        # GIVEN a keyless GCS (zero configuration) and one holding the key
+        anon, op = lk.client(255), lk.client(254)
+        op.setup_signing(key, sign_outgoing=True)
+        op.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        lk.fly(1.5)
+        # THEN the keyless GCS reads the signed telemetry (signature block present)
+        hb = lk.got(anon, "HEARTBEAT")
+        assert hb and all(_sig_block(m) for m in hb)
+        # AND its reads are answered: the parameter list, the empty mission
+        lk.mark(anon)
+        anon.mav.param_request_list_send(1, 1)
+        anon.mav.mission_request_list_send(1, 1, 0)
+        assert lk.wait_for(anon, "MISSION_COUNT") is not None
+        n = len(lk.nc.params)
+        assert len({m.param_id for m in lk.got(anon, "PARAM_VALUE")}) == n
+        # WHEN it sets a parameter unsigned: refused; the GCS holding the key: applied
+        pid = "NAV_DGPS_MAXAGE"
+        before = lk.nc.params.get(pid)
+        anon.mav.param_set_send(1, 1, pid.encode(), 12.0, mav.MAV_PARAM_TYPE_REAL32)
+        lk.fly(0.5)
+        assert lk.nc.params.get(pid) == before
+        lk.mark(op)
+        op.mav.param_set_send(1, 1, pid.encode(), 12.0, mav.MAV_PARAM_TYPE_REAL32)
+        pv = lk.wait_for(op, "PARAM_VALUE", lambda m: m.param_id == pid and m.param_value == 12.0)
+        assert pv is not None and lk.nc.params.get(pid) == 12.0
+        stats = lk.nc.mav.auth.stats()
+        assert stats["refused"] == {"unsigned:PARAM_SET": 1}
+        assert stats["accepted"]["signed:PARAM_SET"] == 1
+        # AND the udpin knows which peer proved the key
+        assert lk.nc.mav.link_report()[0]["peers_signed"] == 1
+    finally:
+        lk.close()
+
+
+def test_failure_injection_is_off_until_sys_failure_en_is_set_signed(tmp_path):
+    key = passphrase_to_key("archytas-bench")
+    sent: list[bytes] = []
+    lk = _link(tmp_path, key=key, fault_sink=sent.append)
+    try:
+        op = lk.client(254, hello=False)
+        op.setup_signing(key, sign_outgoing=True)
+        op.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        lk.fly(1.5)
+        # GIVEN SYS_FAILURE_EN at its default (0); WHEN a signed INJECT_FAILURE arrives
+        assert lk.nc.params.get("SYS_FAILURE_EN") == 0.0
+        args = (mav.MAV_CMD_INJECT_FAILURE, mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_OFF, 1)
+        ack = lk.command(op, *args)
+        # THEN DENIED (docs/faults.md), nothing forwarded, a STATUSTEXT says why
+        assert ack.result == mav.MAV_RESULT_DENIED and sent == []
+        assert any("SYS_FAILURE_EN" in m.text for m in lk.got(op, "STATUSTEXT"))
+        # WHEN the operator enables it (a signed PARAM_SET) THEN the same command is ACCEPTED
+        lk.mark(op)
+        op.mav.param_set_send(1, 1, b"SYS_FAILURE_EN", 1.0, mav.MAV_PARAM_TYPE_UINT8)
+        assert lk.wait_for(op, "PARAM_VALUE", lambda m: m.param_id == "SYS_FAILURE_EN"
+                           and m.param_value == 1.0) is not None
+        ack = lk.command(op, *args)
+        assert ack.result == mav.MAV_RESULT_ACCEPTED and len(sent) == 1
+    finally:
+        lk.close()
+
+
+def test_unsigned_opt_out_is_explicit():
+    from archytas.mavlink_security import unsigned_opt_out
+
+    assert unsigned_opt_out({}) is False
+    assert unsigned_opt_out({"ARCHYTAS_MAVLINK_UNSIGNED": "0"}) is False
+    assert unsigned_opt_out({"ARCHYTAS_MAVLINK_UNSIGNED": "1"}) is True
+    assert unsigned_opt_out({"ARCHYTAS_MAVLINK_UNSIGNED": "yes"}) is True
+    with pytest.raises(ValueError, match="ARCHYTAS_MAVLINK_UNSIGNED"):
+        unsigned_opt_out({"ARCHYTAS_MAVLINK_UNSIGNED": "maybe"})
+
+
+def test_signatures_are_compared_in_constant_time(monkeypatch):
+    import hmac
+
+    import archytas.mavlink_security as sec
+
+    calls: list[tuple[bytes, bytes]] = []
+    real = hmac.compare_digest
+
+    def spy(a, b):
+        calls.append((bytes(a), bytes(b)))
+        return real(a, b)
+
+    monkeypatch.setattr(sec.hmac, "compare_digest", spy)
+    key = passphrase_to_key("k")
+    rx = sec.harden(mav.MAVLink(None))
+    rx.robust_parsing = True
+    rx.signing.secret_key = key
+    rx.signing.allow_unsigned_callback = lambda *_: False
+    # WHEN a signed frame is verified THEN the 6-byte signature went through compare_digest
+    assert len(_parse(rx, _signed_cmd(key, sysid=9, compid=9))) == 1
+    assert calls and all(len(a) == len(b) == 6 for a, b in calls)
