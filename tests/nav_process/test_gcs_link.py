@@ -232,3 +232,11 @@ def test_no_datagram_and_no_handler_failure_stops_the_node(link):
     rep = link.nc.mav.gcs_report()
     assert rep["handler_errors"].get("PARAM_REQUEST_LIST") == 1
     assert "parameter store unavailable" in rep["last_handler_error"]
+
+
+def test_enu_to_ned_is_the_frames_conversion():
+    from archytas.frames import enu_to_ned as frames_enu_to_ned
+    from nav_computer.mavlink_out import enu_to_ned
+
+    for v in ((1.0, 2.0, 3.0), (-4.5, 0.0, 7.25)):
+        assert enu_to_ned(v) == tuple(frames_enu_to_ned(v).tolist())
