@@ -362,6 +362,12 @@ class MavlinkOut(TelemetryMessages):
                 self._streams.pop(name, None)
         self._next_due_s = -math.inf
 
+    def default_rate_hz(self, name: str) -> float:
+        """The rate ``name`` has when no GCS set one (0: not scheduled)."""
+        if name in _GROUP_OF:
+            return self._rates[_GROUP_OF[name]]
+        return gcs.DEFAULT_RATES_HZ.get(name, 0.0)
+
     def interval_us(self, name: str) -> int:
         """MESSAGE_INTERVAL.interval_us: -1 off, 0 not sent on a schedule."""
         if name in self._custom:

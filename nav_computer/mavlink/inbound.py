@@ -13,8 +13,10 @@ SET/GET_MESSAGE_INTERVAL, GET_HOME_POSITION); what changes state (PARAM_SET, oth
 COMMAND_LONG / COMMAND_INT, mission uploads) needs a valid signature unless the node runs with
 the explicit unsigned opt-out.  A refused command is answered COMMAND_ACK DENIED, a refused
 PARAM_SET with the unchanged PARAM_VALUE (and a STATUSTEXT saying why), a refused mission upload
-MISSION_ACK DENIED.  MAV_CMD_INJECT_FAILURE also needs ``SYS_FAILURE_EN`` = 1 (off by default;
-DENIED while off).
+MISSION_ACK DENIED.  All peers share one telemetry stream, so while signing is required an
+unsigned SET_MESSAGE_INTERVAL may raise a rate or restore a default but not slow a message
+below its default or switch it off (DENIED).  MAV_CMD_INJECT_FAILURE also needs
+``SYS_FAILURE_EN`` = 1 (off by default; DENIED while off).
 
 No datagram can stop navigation: each handler runs guarded; an exception is counted
 (``errors[<MSG>]``) and logged (the first ``LOG_FIRST`` per message type).
@@ -185,6 +187,15 @@ class Inbound:
         elif cmd == mav2.MAV_CMD_SET_MESSAGE_INTERVAL:
             name = gcs.message_name(m.param1)
             d = gcs.interval_decision(name, float(m.param2))
+            if (d.result == mav2.MAV_RESULT_ACCEPTED and name is not None
+                    and d.rate_hz is not None and out.auth.require_signing
+                    and not getattr(m, "_signed", False)
+                    and d.rate_hz < out.default_rate_hz(name)):
+                # every peer shares one stream: an unsigned sender may ask for more, never for
+                # less than the default (it would silence the telemetry of every GCS)
+                out.statustext(mav2.MAV_SEVERITY_WARNING, f"{name} slower/off: needs signing")
+                out.command_ack(m, mav2.MAV_RESULT_DENIED)
+                return
             if d.result == mav2.MAV_RESULT_ACCEPTED and name is not None:
                 out.set_rate(name, d.rate_hz)
             out.command_ack(m, d.result)

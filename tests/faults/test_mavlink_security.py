@@ -516,3 +516,33 @@ def test_signatures_are_compared_in_constant_time(monkeypatch):
     # WHEN a signed frame is verified THEN the 6-byte signature went through compare_digest
     assert len(_parse(rx, _signed_cmd(key, sysid=9, compid=9))) == 1
     assert calls and all(len(a) == len(b) == 6 for a, b in calls)
+
+
+def test_an_unsigned_gcs_cannot_slow_or_silence_the_shared_stream(tmp_path):
+    key = passphrase_to_key("archytas-bench")
+    lk = _link(tmp_path, key=key)
+    try:
+        anon, op = lk.client(255), lk.client(254)
+        op.setup_signing(key, sign_outgoing=True)
+        op.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        lk.fly(1.5)
+        # WHEN a keyless GCS asks HEARTBEAT off and GLOBAL_POSITION_INT at 1 Hz: DENIED
+        for mid, us in ((mav.MAVLINK_MSG_ID_HEARTBEAT, -1),
+                        (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 1e6)):
+            ack = lk.command(anon, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mid, us)
+            assert ack.result == mav.MAV_RESULT_DENIED
+        # BUT it may ask for more (VFR_HUD at 10 Hz, default 5) and restore a default
+        ack = lk.command(anon, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_VFR_HUD, 1e5)
+        assert ack.result == mav.MAV_RESULT_ACCEPTED
+        ack = lk.command(anon, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_VFR_HUD, 0)
+        assert ack.result == mav.MAV_RESULT_ACCEPTED
+        # THEN the other GCS still gets HEARTBEAT at 1 Hz and GLOBAL_POSITION_INT at 50 Hz
+        n_hb, n_gp = len(lk.got(op, "HEARTBEAT")), len(lk.got(op, "GLOBAL_POSITION_INT"))
+        lk.fly(2.0)
+        assert len(lk.got(op, "HEARTBEAT")) - n_hb == 2
+        assert abs(len(lk.got(op, "GLOBAL_POSITION_INT")) - n_gp - 100) <= 2
+        # AND the key holder may switch a message off
+        ack = lk.command(op, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_VFR_HUD, -1)
+        assert ack.result == mav.MAV_RESULT_ACCEPTED
+    finally:
+        lk.close()
