@@ -240,3 +240,17 @@ def test_enu_to_ned_is_the_frames_conversion():
 
     for v in ((1.0, 2.0, 3.0), (-4.5, 0.0, 7.25)):
         assert enu_to_ned(v) == tuple(frames_enu_to_ned(v).tolist())
+
+
+def test_every_requestable_message_is_sent_on_request(link):
+    from nav_computer.mavlink.gcs import REQUESTABLE, message_id
+
+    gcs = link.client()
+    link.fly(2.5)
+    # WHEN each message the node says it can send is requested (after the first fix)
+    # THEN each is ACCEPTED and then arrives (pymavlink parses it)
+    for name in sorted(REQUESTABLE):
+        ack = link.command(gcs, mav.MAV_CMD_REQUEST_MESSAGE, message_id(name))
+        assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED, name
+        assert link.wait_for(gcs, name) is not None, name
+    assert link.nc.mav.gcs_report()["handler_errors"] == {}
