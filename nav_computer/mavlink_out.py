@@ -77,13 +77,12 @@ from nav_computer.params import ParamStore
 
 __all__ = ["MavlinkOut", "NavStatus", "GpsRaw", "estimator_flags", "FastPacker",
            "ned_covariance_upper", "UdpEndpoint", "parse_endpoint", "resolve_endpoints",
-           "default_endpoints", "enu_to_ned", "SOCKET_BUFFER_BYTES", "MODES", "SENSORS",
+           "enu_to_ned", "SOCKET_BUFFER_BYTES", "MODES", "SENSORS",
            "GPS_UNIX_OFFSET_S", "UINT32_MAX"]
 
 
 SYSTEM_ID = 1
 COMPONENT_ID = mav2.MAV_COMP_ID_AUTOPILOT1
-DEFAULT_PORT = 14550
 DEFAULT_LEAP_S = 18  # GPS - UTC since 2017-01-01 (until a receiver says otherwise)
 MODES = gcs.MODES
 # the scheduled groups: one slot per group, each message of it sent unless a GCS set its own rate
@@ -94,12 +93,6 @@ GROUPS = {"hb": ("HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME"),
 _GROUP_OF = {name: g for g, names in GROUPS.items() for name in names}
 _NEEDS_FIX = frozenset({"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "LOCAL_POSITION_NED_COV",
                         "VFR_HUD", "ALTITUDE"})
-
-
-def default_endpoints(env: dict[str, str]) -> list[str]:
-    """The bench monitor's endpoint alone (``ARCHYTAS_MAVLINK_PORT``, else 14550)."""
-    port = env.get("ARCHYTAS_MAVLINK_PORT") or str(DEFAULT_PORT)
-    return [f"udpout:127.0.0.1:{int(port)}"]
 
 
 class _Writer:
