@@ -58,6 +58,7 @@ from nav_computer.mavlink import gcs
 from nav_computer.mavlink.endpoints import (
     SOCKET_BUFFER_BYTES,
     UdpEndpoint,
+    open_endpoint,
     parse_endpoint,
     resolve_endpoints,
 )
@@ -125,29 +126,26 @@ class MavlinkOut(TelemetryMessages):
                  on_command: Callable[[object], int] | None = None,
                  vibration_rate_hz: float = 2.0, allow_unsigned: bool = False,
                  system_id: int = SYSTEM_ID, component_id: int = COMPONENT_ID):
-        from archytas.mavlink_security import CommandAuthenticator, harden, signing_timestamp
+        from archytas.mavlink_security import CommandAuthenticator, signing_timestamp
 
         # endpoints named by the caller may be off loopback (resolve_endpoints checked them)
-        self.endpoints = [UdpEndpoint(s, allow_remote=True) for s in endpoints]
+        self.endpoints = [open_endpoint(s, allow_remote=True) for s in endpoints]
         self._writer = _Writer(self.endpoints)
         self.system_id, self.component_id = int(system_id), int(component_id)
         self.mav = mav2.MAVLink(self._writer, srcSystem=self.system_id,
                                 srcComponent=self.component_id)
-        self._rx = mav2.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
-        self._rx.robust_parsing = True
         # MAVLink 2 signing (archytas.mavlink_security): with a key everything sent is signed;
         # state-changing messages need a valid signature unless ``allow_unsigned`` (the explicit
         # opt-out); without a key and without the opt-out they are all refused
         self.auth = CommandAuthenticator(signing_key, require_signing=not allow_unsigned,
                                          answer_refused=True)
+        self._key = signing_key
         if signing_key is not None:
-            harden(self._rx)  # pymavlink 2.4.50 records a forged timestamp before checking it
-            for m in (self.mav, self._rx):
-                m.signing.secret_key = signing_key
-                m.signing.link_id = 0
-                m.signing.timestamp = max(m.signing.timestamp, signing_timestamp())
-                m.signing.allow_unsigned_callback = self.auth.allow_unsigned
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.link_id = 0
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp, signing_timestamp())
             self.mav.signing.sign_outgoing = True
+        self._rx = self.new_parser()  # datagrams; a TCP connection gets its own (inbound)
         self.on_command = on_command  # COMMAND_* -> the MAV_RESULT to acknowledge
         self.params = params
         self.plane = plane
@@ -177,6 +175,20 @@ class MavlinkOut(TelemetryMessages):
         self._last_gps: tuple[float, GpsRaw] | None = None
         self._geo_of: tuple = (None, None)
         self._warned_heights = False
+
+    def new_parser(self):
+        """A pymavlink parser for what GCSs send, with the signature check when keyed."""
+        from archytas.mavlink_security import harden, signing_timestamp
+
+        rx = mav2.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
+        rx.robust_parsing = True
+        if self._key is not None:
+            harden(rx)  # pymavlink 2.4.50 records a forged timestamp before checking it
+            rx.signing.secret_key = self._key
+            rx.signing.link_id = 0
+            rx.signing.timestamp = max(rx.signing.timestamp, signing_timestamp())
+            rx.signing.allow_unsigned_callback = self.auth.allow_unsigned
+        return rx
 
     # ------------------------------------------------------------------ sending
     def _send(self, msg) -> None:

@@ -6,6 +6,10 @@
                       stations can connect with no configuration.  A peer silent for
                       ``PEER_TIMEOUT_S`` (wall) stops receiving; at most ``MAX_PEERS`` peers are
                       kept.
+``tcpin:HOST:PORT``   a TCP server (ArduPilot SITL's 5760 habit): every connection is a peer
+                      until it closes; a byte stream, so each connection has its own parser
+                      (``stream = True``); a connection that cannot take ``TCP_BACKLOG_BYTES``
+                      more is closed (a GCS that stopped reading).
 
 Addresses are IPv4 literals parsed by ``ipaddress`` (never compared as string prefixes, never
 resolved by DNS; ``localhost`` is 127.0.0.1).  A non-loopback address
@@ -31,6 +35,7 @@ from dataclasses import dataclass
 SOCKET_BUFFER_BYTES = 4 << 20
 PEER_TIMEOUT_S = 10.0  # a GCS sends a HEARTBEAT at 1 Hz; ten missed ones end its stream
 MAX_PEERS = 16
+TCP_BACKLOG_BYTES = 1 << 20
 ENV_OUT = "ARCHYTAS_MAVLINK_OUT"
 ENV_MONITOR_PORT = "ARCHYTAS_MAVLINK_PORT"
 
@@ -60,22 +65,22 @@ def _address(host: str, spec: str) -> str:
 
 
 def parse_endpoint(spec: str, allow_remote: bool = False) -> EndpointSpec:
-    """``udpout:HOST:PORT`` | ``udpin:HOST:PORT`` | ``udp:HOST:PORT`` -> EndpointSpec; refuses a
+    """``udpout:`` | ``udpin:`` (``udp:``) | ``tcpin:`` + ``HOST:PORT`` -> EndpointSpec; refuses a
     non-loopback HOST unless ``allow_remote`` (an endpoint the user named)."""
     kind, _, rest = spec.strip().partition(":")
     host, _, port = rest.rpartition(":")
     if kind == "udp":
         kind = "udpin"
-    if kind not in ("udpout", "udpin") or not host or not port.isdigit() or not (
+    if kind not in ("udpout", "udpin", "tcpin") or not host or not port.isdigit() or not (
             0 < int(port) < 65536):
-        raise ValueError(f"MAVLink endpoint {spec!r}: expected udpout:HOST:PORT or "
-                         "udpin:HOST:PORT (PORT 1-65535)")
+        raise ValueError(f"MAVLink endpoint {spec!r}: expected udpout:HOST:PORT, "
+                         "udpin:HOST:PORT or tcpin:HOST:PORT (PORT 1-65535)")
     ep = EndpointSpec(kind, _address(host, spec), int(port), spec.strip())
     if not allow_remote and not ep.loopback:
         raise ValueError(f"MAVLink endpoint {spec!r} is not on loopback; name it explicitly "
                          f"(scenario [nav] mavlink_out, ${ENV_OUT} or --mavlink) to leave "
                          "this host")
-    if kind == "udpin" and ipaddress.ip_address(ep.host).is_unspecified and not allow_remote:
+    if kind != "udpout" and ipaddress.ip_address(ep.host).is_unspecified and not allow_remote:
         raise ValueError(f"MAVLink endpoint {spec!r} listens on every interface")
     return ep
 
@@ -108,6 +113,8 @@ class Peer:
 class UdpEndpoint:
     """One UDP endpoint, non-blocking.  ``peers``: where the telemetry goes (one fixed peer for
     ``udpout``; everyone heard recently for ``udpin``)."""
+
+    stream = False  # datagrams: a frame never spans two
 
     def __init__(self, spec: str | EndpointSpec, allow_remote: bool = False,
                  clock=time.monotonic):
@@ -207,3 +214,108 @@ class UdpEndpoint:
 
     def close(self) -> None:
         self.sock.close()
+
+
+class TcpServerEndpoint:
+    """``tcpin``: a listening TCP socket; every accepted connection gets the telemetry."""
+
+    stream = True  # a byte stream: frames may span reads (one parser per connection)
+
+    def __init__(self, ep: EndpointSpec):
+        self.spec = ep.text
+        self.kind = ep.kind
+        self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.server.bind((ep.host, ep.port))
+        self.server.listen(MAX_PEERS)
+        self.server.setblocking(False)
+        self.conns: dict[tuple[str, int], socket.socket] = {}
+        self.pending: dict[tuple[str, int], bytearray] = {}
+        self.closed: list[tuple[str, int]] = []  # since the last recv_all (their parsers go)
+        self.sent = 0
+        self.send_errors = 0
+        self.unsent = 0
+        self.peers_dropped = 0
+        self.slow_closed = 0
+
+    def heard(self, addr: tuple[str, int], signed: bool) -> None:
+        """Connections are peers while open; nothing to learn from a message."""
+
+    def live_peers(self) -> list[tuple[str, int]]:
+        return list(self.conns)
+
+    def _drop(self, addr: tuple[str, int]) -> None:
+        sock = self.conns.pop(addr, None)
+        self.pending.pop(addr, None)
+        if sock is not None:
+            sock.close()
+            self.closed.append(addr)
+
+    def send(self, buf: bytes) -> None:
+        if not self.conns:
+            self.unsent += 1
+            return
+        for addr, sock in list(self.conns.items()):
+            out = self.pending[addr]
+            out += buf
+            try:
+                n = sock.send(out)
+                del out[:n]
+                self.sent += 1
+            except (BlockingIOError, InterruptedError):
+                pass
+            except OSError:
+                self.send_errors += 1
+                self._drop(addr)
+                continue
+            if len(out) > TCP_BACKLOG_BYTES:
+                self.slow_closed += 1
+                self._drop(addr)
+
+    def recv_all(self) -> list[tuple[bytes, tuple[str, int]]]:
+        while True:
+            try:
+                sock, addr = self.server.accept()
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            if len(self.conns) >= MAX_PEERS:
+                self.peers_dropped += 1
+                sock.close()
+                continue
+            sock.setblocking(False)
+            self.conns[addr] = sock
+            self.pending[addr] = bytearray()
+        out = []
+        for addr, sock in list(self.conns.items()):
+            while True:
+                try:
+                    data = sock.recv(65536)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    data = b""
+                if not data:  # closed by the GCS
+                    self._drop(addr)
+                    break
+                out.append((data, addr))
+        return out
+
+    def report(self) -> dict:
+        return {"endpoint": self.spec, "sent": self.sent, "send_errors": self.send_errors,
+                "unsent_no_peer": self.unsent, "peers": len(self.conns),
+                "peers_dropped": self.peers_dropped, "slow_closed": self.slow_closed}
+
+    def close(self) -> None:
+        for addr in list(self.conns):
+            self._drop(addr)
+        self.server.close()
+
+
+def open_endpoint(spec: str | EndpointSpec, allow_remote: bool = False):
+    """The endpoint object for a connection string (UDP or TCP server)."""
+    ep = spec if isinstance(spec, EndpointSpec) else parse_endpoint(spec, allow_remote)
+    if ep.kind == "tcpin":
+        return TcpServerEndpoint(ep)
+    return UdpEndpoint(ep)

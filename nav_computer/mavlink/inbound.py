@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import common as mav2
 
@@ -54,6 +54,7 @@ class Inbound:
         self.rx_counts: Counter[str] = Counter()
         self.errors: Counter[str] = Counter()
         self.last_error = ""
+        self._streams: dict[tuple[int, tuple[str, int]], Any] = {}  # TCP parsers
 
     # ------------------------------------------------------------------ reading
     def poll(self) -> list[tuple[str, float]]:
@@ -62,9 +63,15 @@ class Inbound:
         out = self.out
         for ep in out.endpoints:
             for data, addr in ep.recv_all():
-                _reset(out._rx)  # a frame never spans datagrams: one sender's junk stays its own
+                if ep.stream:  # TCP: a frame may span reads; one parser per connection
+                    rx = self._streams.get((id(ep), addr))
+                    if rx is None:
+                        rx = self._streams[(id(ep), addr)] = out.new_parser()
+                else:
+                    rx = out._rx
+                    _reset(rx)  # a frame never spans datagrams: one sender's junk stays its own
                 try:
-                    msgs = out._rx.parse_buffer(data) or []
+                    msgs = rx.parse_buffer(data) or []
                 except Exception as exc:  # noqa: BLE001 -- a datagram never stops navigation
                     self._error("PARSE", exc)
                     continue
@@ -78,6 +85,10 @@ class Inbound:
                         changed.extend(self.handle(m))
                     except Exception as exc:  # noqa: BLE001 -- counted, logged, never fatal
                         self._error(name, exc)
+            for addr in getattr(ep, "closed", ()):
+                self._streams.pop((id(ep), addr), None)
+            if ep.stream:
+                ep.closed.clear()
         return changed
 
     def _error(self, name: str, exc: Exception) -> None:

@@ -254,3 +254,49 @@ def test_every_requestable_message_is_sent_on_request(link):
         assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED, name
         assert link.wait_for(gcs, name) is not None, name
     assert link.nc.mav.gcs_report()["handler_errors"] == {}
+
+
+def test_tcp_server_endpoint_serves_each_connection_and_reassembles_split_frames(tmp_path):
+    import socket
+    import time
+
+    # GIVEN the node with a TCP server endpoint besides its udpin (ArduPilot SITL's 5760 habit)
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        tcp_port = probe.getsockname()[1]
+    lk = GcsLink(tmp_path, allow_unsigned=True, extra_endpoints=[f"tcpin:127.0.0.1:{tcp_port}"])
+    try:
+        lk.fly(0.5)
+        # WHEN a pymavlink TCP client connects, and a raw socket sends one frame in two pieces
+        c = mavutil.mavlink_connection(f"tcp:127.0.0.1:{tcp_port}", source_system=250,
+                                       source_component=190)
+        lk.clients.append(c)
+        lk.received[id(c)] = []
+        raw = socket.create_connection(("127.0.0.1", tcp_port))
+        enc = mav.MAVLink(None, srcSystem=251, srcComponent=190)
+        frame = enc.param_request_read_encode(1, 1, b"NAV_DGPS_MAXAGE", -1).pack(enc)
+        raw.sendall(frame[:7])
+        lk.fly(0.3)
+        raw.sendall(frame[7:])
+        lk.fly(2.0)
+        # THEN the pymavlink client gets the stream (HEARTBEAT, GLOBAL_POSITION_INT)
+        assert len(lk.got(c, "HEARTBEAT")) >= 2 and lk.got(c, "GLOBAL_POSITION_INT")
+        # AND the split frame was parsed: its PARAM_VALUE arrived on the raw connection
+        raw.settimeout(2.0)
+        dec = mav.MAVLink(None)
+        got = []
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline and not any(
+                m.get_type() == "PARAM_VALUE" and m.param_id == "NAV_DGPS_MAXAGE" for m in got):
+            got += dec.parse_buffer(raw.recv(65536)) or []
+        assert any(m.get_type() == "PARAM_VALUE" and m.param_id == "NAV_DGPS_MAXAGE"
+                   for m in got)
+        rep = [r for r in lk.nc.mav.link_report() if r["endpoint"].startswith("tcpin")][0]
+        assert rep["peers"] == 2 and rep["send_errors"] == 0
+        # AND a closed connection is dropped, not an error
+        raw.close()
+        lk.fly(1.0)
+        rep = [r for r in lk.nc.mav.link_report() if r["endpoint"].startswith("tcpin")][0]
+        assert rep["peers"] == 1
+    finally:
+        lk.close()

@@ -22,6 +22,7 @@ def test_endpoint_strings_parsed_and_off_loopback_refused_unless_named():
     assert (ep.kind, ep.host, ep.port) == ("udpout", "127.0.0.1", 14550)
     assert parse_endpoint("udp:127.0.0.2:14540").kind == "udpin"
     assert parse_endpoint("udpin:localhost:14540").host == "127.0.0.1"
+    assert parse_endpoint("tcpin:127.0.0.1:5760").kind == "tcpin"
     # a prefix that only looks like loopback is not loopback: parsed, not compared as text
     with pytest.raises(ValueError, match="not an IPv4 address"):
         parse_endpoint("udpout:127.0.0.1.nip.io:14550")
