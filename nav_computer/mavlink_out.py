@@ -1,7 +1,8 @@
 """MAVLink 2 output of the navigation computer, as a ground station expects it from a vehicle.
 
 Endpoints (``nav_computer.mavlink.endpoints``): pymavlink connection strings; ``udpout`` sends to
-one peer, ``udpin`` answers every ground station that speaks to it.  System ``system_id`` (1),
+one peer, ``udpin`` answers every ground station that speaks to it, ``tcpin`` serves every TCP
+connection.  System ``system_id`` (1),
 component ``component_id`` (1, MAV_COMP_ID_AUTOPILOT1).  Encoding by pymavlink's generated
 MAVLink 2 ``common`` dialect; ``mavutil`` is not imported (its import sets environment
 variables).  What arrives is answered by ``nav_computer.mavlink.inbound`` (parameters,
