@@ -133,7 +133,7 @@ def _verified_check_signature(self: Any, msgbuf: bytearray, srcSystem: int,
     h = hashlib.sha256()
     h.update(self.signing.secret_key)
     h.update(msgbuf[:-6])
-    if not hmac.compare_digest(h.digest()[:6], bytes(msgbuf[-6:])):
+    if not hmac.compare_digest(h.digest()[:6], bytes(msgbuf[-6:])):  # constant time
         return False
     streams = self.signing.stream_timestamps
     key = (link_id, srcSystem, srcComponent)

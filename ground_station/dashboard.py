@@ -1,17 +1,27 @@
 """The live web page: a stdlib HTTP server on 127.0.0.1 in a thread.
 
 Routes: ``/`` the page (``static/dashboard.html``, vanilla JS + canvas, nothing fetched from the
-internet), ``/state.json`` the current ``LiveState.snapshot()`` (the page polls it every 100 ms,
-10 Hz), ``/healthz``.  Binding anything but loopback is refused.
+internet), ``/state.json`` the current ``LiveState.snapshot()`` as strict JSON (``state_json``:
+the page's ``JSON.parse`` refuses NaN and Infinity, so non-finite numbers are null; the page polls
+it every 100 ms, 10 Hz), ``/healthz``.  Binding anything but loopback is refused, and so is a
+request whose Host header is not this server's loopback address (a page elsewhere that rebinds
+its own name to 127.0.0.1 cannot read the state): 403.
 """
 
 from __future__ import annotations
 
-import json
 import threading
 from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
+
+from archytas.bus.zenoh_bus import is_loopback_host
+from archytas.runio import dumps_strict
+
+
+def state_json(snapshot: dict) -> bytes:
+    """The body of ``/state.json``: RFC 8259 JSON, non-finite numbers as null."""
+    return dumps_strict(snapshot).encode()
 
 
 def page_html() -> bytes:
@@ -20,8 +30,9 @@ def page_html() -> bytes:
 
 class DashboardServer:
     def __init__(self, snapshot: Callable[[], dict], port: int, host: str = "127.0.0.1"):
-        if not host.startswith("127."):
-            raise ValueError(f"dashboard host {host!r}: the bench serves on loopback only")
+        if not is_loopback_host(host) or host == "localhost":
+            raise ValueError(f"dashboard host {host!r}: the bench serves on a loopback address "
+                             "only (127.0.0.0/8, ::1)")
         page = page_html()
 
         class Handler(BaseHTTPRequestHandler):
@@ -36,12 +47,21 @@ class DashboardServer:
                 self.end_headers()
                 self.wfile.write(body)
 
+            def _host_ok(self) -> bool:
+                port = self.server.server_address[1]
+                host = self.headers.get("Host", "")
+                return host in (f"127.0.0.1:{port}", f"localhost:{port}", f"[::1]:{port}",
+                                f"{self.server.server_address[0]}:{port}")
+
             def do_GET(self) -> None:
+                if not self._host_ok():
+                    self._send(403, b"forbidden: Host is not this loopback server", "text/plain")
+                    return
                 path = self.path.split("?", 1)[0]
                 if path in ("/", "/index.html"):
                     self._send(200, page, "text/html; charset=utf-8")
                 elif path == "/state.json":
-                    body = json.dumps(snapshot(), default=float).encode()
+                    body = state_json(snapshot())
                     self._send(200, body, "application/json")
                 elif path == "/healthz":
                     self._send(200, b"ok", "text/plain")

@@ -11,6 +11,7 @@ time has been processed.
 from __future__ import annotations
 
 import gc
+import math
 import os
 import queue
 import select
@@ -20,6 +21,7 @@ import threading
 import time
 from collections import Counter
 
+from archytas.node_loop import STOPPED_BY_SIGNAL
 from nav_computer.core import NavComputer
 from nav_computer.types import ImuSample
 
@@ -50,6 +52,7 @@ class LiveLoop:
         self.bus = bus
         self.q: queue.Queue = queue.Queue(maxsize=queue_max)
         self.dropped: Counter[str] = Counter()
+        self.item_errors: Counter[str] = Counter()
         self.stop_event = threading.Event()
         self.last_can_wall = time.monotonic()
         self.imu_clock_s = -1.0  # newest imu_can lockstep ack (sim s)
@@ -99,12 +102,25 @@ class LiveLoop:
         self._reader.start()
 
     def step(self, timeout: float = 0.05) -> ImuSample | None:
-        """Process one queued item (or poll MAVLink when idle); the IMU sample it completed."""
-        nc = self.nc
+        """Process one queued item (or poll MAVLink when idle); the IMU sample it completed.
+        An item whose processing raises is counted by wire and exception (``item_errors``,
+        printed once per kind) and dropped: one datagram never ends the process."""
         try:
             kind, payload = self.q.get(timeout=timeout)
         except queue.Empty:
-            kind = None
+            kind, payload = None, None
+        try:
+            return self._process(kind, payload)
+        except Exception as exc:  # noqa: BLE001 -- counted and reported, navigation goes on
+            what = f"{kind}:{type(exc).__name__}"
+            if not self.item_errors[what]:
+                print(f"nav_computer: {kind} item failed ({what}: {exc}); counted, going on",
+                      file=sys.stderr, flush=True)
+            self.item_errors[what] += 1
+            return None
+
+    def _process(self, kind: str | None, payload) -> ImuSample | None:
+        nc = self.nc
         if kind == "can":
             self.can_processed += 1
             self.last_can_wall = time.monotonic()
@@ -175,6 +191,8 @@ class LiveNode:
                              partition=PartitionGate(self.board))
         if gnss_sources:
             self.nc.horizon.through_s = -1.0  # nothing released before the sources said how far
+        self.acks_refused: Counter[str] = Counter()
+        self.stopped: str | None = None  # why the run ended early (a stop signal)
         self.subs = self._subscribe(gnss_sources + (("imu_can",) if ctx.lockstep else ()))
         self.loop.start()
         # restarted by the launcher (process_kill): the client announces the resume ack it was
@@ -200,11 +218,18 @@ class LiveNode:
         loop = self.loop
 
         def on_ack(sample) -> None:
+            # an ack counts only for the node of its key (the router's ACL lets only that
+            # node's login publish there), never for the node its payload names
+            node = keys.ack_node(str(sample.key_expr))
             try:
                 a = Ack.decode(sample.payload.to_bytes())
             except (ValueError, KeyError, TypeError):
+                self.acks_refused["undecodable"] += 1
                 return
-            loop.enqueue("ack", (a.node, a.sim_time_s))
+            if node is None or a.node != node or not math.isfinite(a.sim_time_s):
+                self.acks_refused["identity" if a.node != node else "time"] += 1
+                return
+            loop.enqueue("ack", (node, a.sim_time_s))
 
         def direct(cb):
             # zenoh-python runs a plain Python callback on a thread of its own per subscriber,
@@ -259,8 +284,11 @@ class LiveNode:
             self._ack(newest - nc.start_gps_s, force=True)
         rep = nc.report()
         rep["queue_dropped"] = dict(loop.dropped)
+        rep["item_errors"] = dict(loop.item_errors)
         rep["partition_dropped"] = {"gate": loop.partition.dropped, **nc.partition_dropped}
         rep["node_faults"] = self.board.report()
+        rep["acks_refused"] = dict(self.acks_refused)
+        rep["stopped"] = self.stopped
         self.ctx.write_report(rep)
         nc.close()
         self.board.close()
@@ -288,7 +316,7 @@ def main(ctx, args=None) -> int:
     try:
         node.run()
     except KeyboardInterrupt:
-        pass
+        node.stopped = STOPPED_BY_SIGNAL
     finally:
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, signal.SIG_IGN)
@@ -296,4 +324,7 @@ def main(ctx, args=None) -> int:
     late = sum(rep["horizon"]["late"].values())
     print(f"{NODE}: done; {rep['nav_rows']} nav rows, late {late}, "
           f"rtf {rep['real_time_factor']}", flush=True)
+    if rep["write_error"]:
+        print(f"{NODE}: FAILED to record: {rep['write_error']}", file=sys.stderr, flush=True)
+        return 1
     return 0
