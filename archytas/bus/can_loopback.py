@@ -13,6 +13,11 @@ layout keeps the two transports byte-identical above the datagram header.
 
 Registered as python-can interface ``archytas_loopback`` (entry point in pyproject.toml);
 channel ``"GROUP:PORT"`` (default ``239.74.67.1:43113``).
+
+Receive queue: ``rcvbuf_bytes`` asked with ``SO_RCVBUFFORCE`` when the process may (else
+``SO_RCVBUF``, capped by ``net.core.rmem_max``); the kernel's drops on the socket are read with
+``SO_MEMINFO`` (``stats()``), as on SocketCAN.  ``receive=False`` (a node that only sends) opens
+no receiving socket, so nothing queues where nobody reads.
 """
 
 from __future__ import annotations
@@ -22,8 +27,11 @@ import random
 import select
 import socket
 import struct
+import time
 
 import can
+
+from archytas.bus.kernel_socket import set_rcvbuf, socket_drops
 
 DEFAULT_CHANNEL = "239.74.67.1:43113"
 _HDR = struct.Struct("<dI")
@@ -83,20 +91,25 @@ class LoopbackCanBus(can.BusABC):
     """python-can bus over loopback-only IPv4 multicast (see module docstring)."""
 
     def __init__(self, channel: str | None = None, receive_own_messages: bool = False,
-                 rcvbuf_bytes: int = 8 << 20, **kwargs) -> None:
+                 rcvbuf_bytes: int = 8 << 20, receive: bool = True, **kwargs) -> None:
         self.group, self.port = parse_channel(channel)
         self.channel_info = f"archytas loopback CAN {self.group}:{self.port} on lo"
         self._own = receive_own_messages
         self._sender = (os.getpid() << 12 ^ random.getrandbits(32)) & 0xFFFFFFFF
         lo = socket.inet_aton("127.0.0.1")
-        rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
-        rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        if hasattr(socket, "SO_REUSEPORT"):
-            rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
-        rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
-        rx.bind((self.group, self.port))
-        rx.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
-                      socket.inet_aton(self.group) + lo)
+        self.receive = receive
+        self.frames_received = 0
+        self.rcvbuf_bytes = 0
+        rx: socket.socket | None = None
+        if receive:
+            rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
+            rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            if hasattr(socket, "SO_REUSEPORT"):
+                rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            self.rcvbuf_bytes = set_rcvbuf(rx, rcvbuf_bytes)
+            rx.bind((self.group, self.port))
+            rx.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                          socket.inet_aton(self.group) + lo)
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
         tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, lo)
         tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
@@ -111,6 +124,9 @@ class LoopbackCanBus(can.BusABC):
         self._sendto(pack_datagram(msg, self._sender), self._dest)
 
     def _recv_internal(self, timeout: float | None):
+        if self._rx is None:
+            time.sleep(0.1 if timeout is None else max(0.0, timeout))
+            return None, False
         while True:
             r, _, _ = select.select([self._rx], [], [], timeout)
             if not r:
@@ -124,12 +140,23 @@ class LoopbackCanBus(can.BusABC):
                 timeout = 0.0
                 continue
             msg.channel = self._channel_name
+            self.frames_received += 1
             return msg, False
 
     def fileno(self) -> int:
+        if self._rx is None:
+            raise NotImplementedError("a send-only bus has no receiving socket")
         return self._rx.fileno()
+
+    def stats(self) -> dict:
+        drops = socket_drops(self._rx) if self._rx is not None else None
+        return {"interface": "archytas_loopback", "channel": self._channel_name,
+                "receive": self.receive, "rcvbuf_bytes": self.rcvbuf_bytes,
+                "frames_received": self.frames_received, "kernel_drops": drops}
 
     def shutdown(self) -> None:
         super().shutdown()
-        self._rx.close()
+        if self._rx is not None:
+            self._rx.close()
         self._tx.close()
+

@@ -188,7 +188,7 @@ class ImuEmitter:
 
 
 def main(ctx: NodeContext) -> int:
-    from archytas.bus.can_bus import open_can_bus
+    from archytas.bus.can_bus import can_bus_stats, open_can_bus
     from archytas.bus.zenoh_bus import open_client
     from archytas.faults import FaultBoard, rng_for
     from archytas.faults.can_link import FaultyCanSender
@@ -196,7 +196,7 @@ def main(ctx: NodeContext) -> int:
     from archytas.node_loop import SilentUntilResume, run_truth_loop
 
     sc = ctx.scenario
-    bus = open_can_bus()
+    bus = open_can_bus(receive=False)  # it only sends: nothing queues on its socket
     session = open_client(ctx.zenoh_endpoint)
     board = FaultBoard(ctx.node, sc, session)
     applier = ImuFaultApplier(board, rng_for(sc, ctx.node, "imu_faults"))
@@ -222,12 +222,13 @@ def main(ctx: NodeContext) -> int:
         sender.flush()
     finally:
         board.close()
+        bus_stats = can_bus_stats(bus)
         bus.shutdown()
         session.close()
     rep = emitter.report()
     link = dict(sender.stats)
     rep.update({"frames_sent": link.get("sent", 0), "send_errors": link.get("send_error", 0),
-                "link": link, "truth_samples": stats.get("truth_samples", 0),
+                "link": link, "can_bus": bus_stats, "truth_samples": stats.get("truth_samples", 0),
                 "wall_s": round(time.monotonic() - wall0, 3),
                 "cpu_s": round(time.process_time() - cpu0, 3)})
     rep.update(board.report())

@@ -8,6 +8,15 @@ first one), so a lost sample simply makes one longer step.
 Speed: the shared codec unpacks with code compiled from the DBC (``ImuCanDecoder(fast=True)``,
 its default, proven identical to cantools' decode by the codec's own tests);
 ``fast_decode=False`` selects cantools' reference decode (bench/bench_nav_replay.py compares).
+
+Other traffic on the bus: a frame of another node (an identifier outside the DBC) is ignored and
+counted (``foreign_frames``; the decoder's ``unknown_id``).  Error frames, as SocketCAN reports
+them (``archytas.bus.can_bus.error_frame_classes``), are not fed to the decoder (they are the
+controller's reports, not another node's frames) but counted by class; a ``bus_off`` one sets
+``bus_off`` until a ``restarted`` error frame or the next decoded sample (the controller is back).
+The loss of the wire itself is the nav computer's watchdog (no sample for its time), whatever the
+cause: bus-off, the interface down, a silent IMU.  The bus's own counters (receive buffer, kernel
+drops) are ``archytas.bus.can_bus.can_bus_stats(bus)``; ``report(bus_stats)`` carries them.
 """
 
 from __future__ import annotations
@@ -17,6 +26,7 @@ from collections import Counter
 import can
 import numpy as np
 
+from archytas.bus.can_bus import error_frame_classes
 from archytas.contracts.imu_can import ImuCanDecoder, ImuWireSample
 from nav_computer.types import ImuSample
 
@@ -48,12 +58,19 @@ class CanImuDriver:
         self.samples_status_bad = 0
         self._last_t_s: float | None = None
         self.last_wire: ImuWireSample | None = None
+        self.error_frames: Counter[str] = Counter()
+        self.bus_off = False
+        self.bus_off_events = 0
 
     def feed(self, msg: can.Message) -> ImuSample | None:
         self.frames_received += 1
+        if msg.is_error_frame:  # the controller's report, not a frame of any node
+            self._on_error_frame(msg)
+            return None
         w = self.decoder.feed(msg)
         if w is None:
             return None
+        self.bus_off = False
         dt = self.nominal_dt_s if self._last_t_s is None else w.sample_time_s - self._last_t_s
         self._last_t_s = w.sample_time_s
         self.samples += 1
@@ -62,13 +79,24 @@ class CanImuDriver:
         self.last_wire = w
         return to_imu_sample(w, dt)
 
+    def _on_error_frame(self, msg: can.Message) -> None:
+        classes = error_frame_classes(msg) or ["unclassified"]
+        self.error_frames.update(classes)
+        if "bus_off" in classes:
+            if not self.bus_off:
+                self.bus_off_events += 1
+            self.bus_off = True
+        elif "restarted" in classes:
+            self.bus_off = False
+
     @property
     def rejected(self) -> Counter[str]:
         return Counter(self.decoder.rejected)
 
-    def report(self) -> dict:
+    def report(self, bus_stats: dict | None = None) -> dict:
+        """The driver's figures; ``bus_stats``: ``can_bus_stats(bus)`` of the bus it reads."""
         rej = self.rejected
-        return {
+        out = {
             "frames_received": self.frames_received,
             "frames_accepted": int(self.decoder.accepted),
             "frames_rejected": int(sum(v for k, v in rej.items() if k != "counter_jump")),
@@ -76,4 +104,11 @@ class CanImuDriver:
             "samples": self.samples,
             "samples_status_bad": self.samples_status_bad,
             "lost_samples": int(self.decoder.lost_samples),
+            "foreign_frames": int(rej.get("unknown_id", 0)),
+            "error_frames_by_class": dict(sorted(self.error_frames.items())),
+            "bus_off_events": self.bus_off_events,
+            "bus_off": self.bus_off,
         }
+        if bus_stats:
+            out["bus"] = dict(bus_stats)
+        return out
