@@ -57,6 +57,13 @@ class GaussMarkov:
 
     def __init__(self, normals: CounterNormals, sigma, tau_s: float, anchor_gps_s: float,
                  step_s: float = 1.0):
+        # scipy.signal is imported here, not at the first epoch: it costs seconds (4 s on a loaded
+        # 2-core host, 12-30 s in the one-CPU vcan-uml guest), and a node builds its processes
+        # before it says READY, so the cost falls in the clock's ready wait instead of stalling
+        # the running lockstep (whose stall limit is 30 s)
+        from scipy.signal import lfilter
+
+        self._lfilter = lfilter
         self.normals = normals
         self.sigma = np.broadcast_to(np.asarray(sigma, dtype=float), (NCOL,)).copy()
         self.tau_s = float(tau_s)
@@ -73,8 +80,7 @@ class GaussMarkov:
         got = self._blocks.get(b)
         if got is not None:
             return got
-        from scipy.signal import lfilter
-
+        lfilter = self._lfilter
         b0 = self.k0 // BLOCK
         if self._last_block is None or self._last_block[0] >= b:
             cur, prev_last = b0, None
