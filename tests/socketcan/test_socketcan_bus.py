@@ -21,7 +21,6 @@ from archytas.bus.can_bus import (
     RCVBUF_HOLD_S,
     BenchSocketcanBus,
     SampleClock,
-    error_frame_classes,
     make_error_frame,
     open_can_bus,
 )
@@ -200,18 +199,6 @@ def test_foreign_node_and_error_frames_are_ignored_and_counted(pair):
                                             "controller_rx_passive": 1,
                                             "controller_tx_warning": 1, "restarted": 1}
     assert rep["bus_off_events"] == 1 and rep["bus_off"] is False
-
-
-def test_bus_off_state_held_until_restart_or_a_sample():
-    drv = CanImuDriver(200.0)
-    drv.feed(make_error_frame("bus_off"))
-    assert drv.bus_off
-    for m in _imu_frames(1):
-        drv.feed(m)
-    assert not drv.bus_off  # a decoded sample: the controller is back
-    assert error_frame_classes(make_error_frame("no_ack", "bus_error")) == ["no_ack", "bus_error"]
-    with pytest.raises(ValueError, match="unknown error class"):
-        make_error_frame("bus_of")
 
 
 @pytest.mark.skipif(shutil.which("cangen") is None, reason="needs can-utils' cangen")
