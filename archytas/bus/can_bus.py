@@ -63,6 +63,7 @@ FRAME_TRUESIZE_BYTES = 1024
 RCVBUF_HOLD_S = 4.0 * (LOCKSTEP_WINDOW_S + 2 * ACK_PERIOD_S)
 SEND_TIMEOUT_S = 1.0
 DROP_REPORT_EVERY_S = 1.0
+ERROR_BACKOFF_S = 0.05
 
 # error frames (linux/can/error.h): classes in the identifier, controller state in data[1]
 CAN_ERR_CLASSES = {
@@ -254,8 +255,9 @@ class BenchSocketcanBus(SocketcanBus):
             self.link_down_events += 1
             print(f"can bus {self.channel}: interface down (ENETDOWN)", file=sys.stderr,
                   flush=True)
-        # never spin on an error: wait out the caller's timeout (python-can's recv loops on None)
-        time.sleep(0.1 if timeout is None else max(0.0, min(timeout, 1.0)))
+        # never spin on an error: wait out the caller's timeout (python-can's recv loops on None),
+        # and at least ERROR_BACKOFF_S even when polled with timeout 0
+        time.sleep(0.1 if timeout is None else min(1.0, max(ERROR_BACKOFF_S, timeout)))
         return None, False
 
     def _note_drops(self, total: int) -> None:

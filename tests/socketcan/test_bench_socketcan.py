@@ -209,8 +209,15 @@ class _LinkFlapper:
 
 
 def _gap(can_log: Path) -> tuple[float, float]:
-    """(last sample time before, first after) the largest gap in can.log's timestamps (GPS s)."""
-    ts = sorted({float(line[1:line.index(")")]) for line in can_log.read_text().splitlines()})
+    """(last complete sample time before, first after) the largest gap between complete samples
+    in can.log (GPS s): the link may go down or come up in the middle of a sample.  A sample
+    whose IMU_TIME frame was refused is incomplete; its later frames carry the previous sample's
+    time (SampleClock), so a complete sample has seven frames or more at its time."""
+    per_t: dict[float, int] = {}
+    for line in can_log.read_text().splitlines():
+        t = float(line[1:line.index(")")])
+        per_t[t] = per_t.get(t, 0) + 1
+    ts = sorted(t for t, n in per_t.items() if n >= 7)
     i = max(range(1, len(ts)), key=lambda k: ts[k] - ts[k - 1])
     return ts[i - 1], ts[i]
 
@@ -228,7 +235,12 @@ def flap_run(tmp_path_factory):
     assert flap.error is None and flap.down_wall_s is not None, flap.error
     run_dir = tmp / "flap"
     last_s, back_s = _gap(run_dir / "can.log")
-    assert back_s - last_s >= 0.5, (last_s, back_s, flap.rate, flap.down_wall_s)
+    # the outage must show as a gap in sim time (a stalled lockstep would show none)
+    assert back_s - last_s >= 0.5, ("no outage in sim time", last_s, back_s, flap.rate,
+                                    flap.down_wall_s, rep["nodes"]["imu_can"].get("can_bus"),
+                                    rep["nodes"]["imu_can"].get("link"),
+                                    [e for e in rep["nodes"]["nav_computer"]["events"]
+                                     if "IMU" in e["text"]])
     nav = rep["nodes"]["nav_computer"]
     lost = [e for e in nav["events"] if e["text"].startswith("IMU lost")]
     regained = [e for e in nav["events"] if e["text"].startswith("IMU regained")]

@@ -18,6 +18,7 @@ import shutil
 import subprocess
 import sys
 import time
+from xml.etree import ElementTree
 
 import pytest
 
@@ -68,7 +69,8 @@ def test_socketcan_tier_passes_inside_vcan_uml(tmp_path):
     t_ref = time.monotonic() - t0
     cmd = [str(VCAN_UML), "env", f"{REFERENCE_ENV}={ref}", f"PYTHONPATH={REPO_ROOT}",
            sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--color=no", "-q", "-s",
-           "-rfEs", "-m", "socketcan", f"--basetemp={tmp_path / 'guest'}", "tests/socketcan"]
+           "-rfEs", "-m", "socketcan", f"--basetemp={tmp_path / 'guest'}",
+           f"--junitxml={tmp_path / 'guest.xml'}", "tests/socketcan"]
     env = {**os.environ, "VCAN_RW": str(tmp_path), "VCAN_TIMEOUT": str(GUEST_TIMEOUT_S)}
     proc = subprocess.run(cmd, cwd=REPO_ROOT, env=env, capture_output=True, text=True,
                           timeout=GUEST_TIMEOUT_S + 120)
@@ -78,9 +80,16 @@ def test_socketcan_tier_passes_inside_vcan_uml(tmp_path):
           f"{wall[1] if wall else '?'} s wall\n" + "\n".join(out.splitlines()[-40:]),
           file=sys.stderr)
     assert proc.returncode == 0, out[-6000:]
-    summary = re.findall(r"(\d+) (passed|failed|skipped|errors?|xfailed|xpassed)", out)
-    counts = {k: int(v) for v, k in summary}
-    # every test ran: passed, or an expected failure whose reason the test states
-    ran = counts.get("passed", 0) + counts.get("xfailed", 0) + counts.get("xpassed", 0)
-    assert ran == n and not counts.get("skipped") and not counts.get("failed"), \
-        (counts, n, out[-3000:])
+    # every test ran and none failed: passed, or an expected failure whose reason the test states
+    # (junit: xfailed is a <skipped type="pytest.xfail">, xpassed a plain pass)
+    report = ElementTree.parse(tmp_path / "guest.xml")  # noqa: S314 -- our own pytest wrote it
+    cases = report.getroot().iter("testcase")
+    outcome = {}
+    for c in cases:
+        kids = [k for k in c if k.tag in ("failure", "error", "skipped")]
+        kind = kids[0].tag if kids else "passed"
+        if kind == "skipped" and kids[0].get("type") == "pytest.xfail":
+            kind = "xfailed"
+        outcome[f"{c.get('classname')}.{c.get('name')}"] = kind
+    bad = {k: v for k, v in outcome.items() if v not in ("passed", "xfailed")}
+    assert len(outcome) == n and not bad, (outcome, n)
