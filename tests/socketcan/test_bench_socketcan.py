@@ -189,6 +189,9 @@ class _LinkFlapper:
                     self.error = "no IMU frame for 30 s" if first else "the bench sent nothing"
                     return
                 t = clock.update(m)
+                # drain: this thread may lag the bus; judge the newest frame, not a backlog
+                while (m := self._bus.recv(0.0)) is not None:
+                    t = clock.update(m)
                 if t is None:
                     continue
                 first = t if first is None else first
