@@ -7,7 +7,7 @@ CAN_CHANNEL=vcan0`` while ``candump -L vcan0`` records the live bus,
 THEN nothing is lost (IMU frames sent = recorder logged = nav computer received, no kernel drop in
 any node), truth, every wire and the nav output are byte-identical between the transports,
 candump's frames are can.log's frame for frame and ``cantools decode`` reads them with the DBC;
-and WHEN vcan0 goes down for about a second of sim time mid-run, THEN the nav computer flags
+and WHEN vcan0 goes down for about half a second of sim time mid-run, THEN the nav computer flags
 "IMU lost" within its watchdog time, keeps running (one counted receive error per socket, no
 busy loop) and says "IMU regained" once the link is back.
 
@@ -45,7 +45,11 @@ IMU_LOST_AFTER_S = 0.2  # the nav computer's watchdog (nav_computer.node.IMU_LOS
 # the flag is raised on the IMU's acknowledged clock (0.02 s steps) against the clock at which the
 # last sample arrived, which may lead that sample's time by the acks already seen: slack 0.1 s
 WATCHDOG_SLACK_S = 0.1
-OUTAGE_SIM_S = 1.0
+# the outage's wall time comes from the sim rate measured before it, but with no CAN to process the
+# bench runs faster (measured: 8.9 s down meant to be 1 s of sim lasted past a 4 s run), so the
+# link-flap run is FLAP_AFTER_S longer than the outage needs several times over
+OUTAGE_SIM_S = 0.6
+FLAP_RUN_S = 7.0
 # every node but the ground station (MAVLink monitor and dashboard: not compared here); in the
 # one-CPU guest each process less shortens the start, when every node imports at once
 NODES = ["recorder", "imu_can", "gps_receiver", "reference_station", "nav_computer"]
@@ -232,14 +236,14 @@ def flap_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("flap")
     flap = _LinkFlapper()
     try:
-        rep = run_bench(scenario_file(tmp), tmp / "flap", "socketcan", DURATION_S + 1.0)
+        rep = run_bench(scenario_file(tmp), tmp / "flap", "socketcan", FLAP_RUN_S)
     finally:
         flap.close()
     assert flap.error is None and flap.down_wall_s is not None, flap.error
     run_dir = tmp / "flap"
     last_s, back_s = _gap(run_dir / "can.log")
     # the outage must show as a gap in sim time (a stalled lockstep would show none)
-    assert back_s - last_s >= 0.5, ("no outage in sim time", last_s, back_s, flap.rate,
+    assert back_s - last_s >= 0.4, ("no outage inside the run", last_s, back_s, flap.rate,
                                     flap.down_wall_s, rep["nodes"]["imu_can"].get("can_bus"),
                                     rep["nodes"]["imu_can"].get("link"),
                                     [e for e in rep["nodes"]["nav_computer"]["events"]
