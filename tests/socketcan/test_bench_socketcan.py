@@ -47,7 +47,7 @@ IMU_LOST_AFTER_S = 0.2  # the nav computer's watchdog (nav_computer.node.IMU_LOS
 WATCHDOG_SLACK_S = 0.1
 # the outage's wall time comes from the sim rate measured before it, but with no CAN to process the
 # bench runs faster (measured: 8.9 s down meant to be 1 s of sim lasted past a 4 s run), so the
-# link-flap run is FLAP_AFTER_S longer than the outage needs several times over
+# link-flap run (FLAP_RUN_S) outlasts the outage several times over
 OUTAGE_SIM_S = 0.6
 FLAP_RUN_S = 7.0
 # every node but the ground station (MAVLink monitor and dashboard: not compared here); in the
