@@ -283,10 +283,10 @@ def test_link_down_up_mid_run_flagged_counted_and_recovered(flap_run):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    "the nav computer's watchdog clock (the IMU's lockstep ack) can run ahead of CAN frames its "
-    "reader thread holds between recvmsg and the queue (nav_computer/node.py LiveLoop: "
-    "can_pending() sees neither); the IMU leads by up to the lockstep window, so the flag comes "
-    "late by that lead: measured 0.465 s after the last sample in the vcan-uml guest"))
+    "the nav computer flags IMU lost 0.24-0.475 s after the last sample in the vcan-uml guest "
+    "(six runs), not within its 0.2 s watchdog; its clock is the IMU's lockstep ack and the IMU "
+    "may lead the nav computer by up to the lockstep window; cause not established (closing the "
+    "reader thread's recvmsg-to-queue window in nav_computer/node.py LiveLoop did not change it)"))
 def test_link_down_flagged_within_the_watchdog_time(flap_run):
     _, _, last_s, _, lost, _ = flap_run
     assert lost, "no IMU lost flag"
