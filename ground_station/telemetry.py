@@ -5,8 +5,9 @@ dashboard and the text line show.  Conversions at this boundary only: MAVLink's 
 units (degE7, mm, cm/s) into the bench's ENU metres of the scenario tangent plane.
 
 What each field is read from (the nav computer's MAVLink set, DESIGN.md section 2):
-- position: GLOBAL_POSITION_INT (lat/lon degE7, alt mm above MSL per MAVLink; the bench sends
-  ellipsoidal height there, as the nav csv's ``alt_m``);
+- position: GLOBAL_POSITION_INT (lat/lon degE7, alt mm above MSL per MAVLink, the nav
+  computer's EGM96 height; back to the ellipsoid height with the same geoid for the tangent
+  plane, exact to the 1 mm quantisation);
 - +/-3 sigma: LOCAL_POSITION_NED_COV covariance when sent, else ESTIMATOR_STATUS
   pos_horiz/vert_accuracy (1 sigma), else GPS_RAW_INT h_acc/v_acc;
 - satellites: GPS_RAW_INT satellites_visible; used/excluded from NAMED_VALUE_INT/FLOAT
@@ -198,6 +199,20 @@ class LiveState:
         self.heartbeat = {"type": m.type, "autopilot": m.autopilot, "base_mode": m.base_mode,
                           "custom_mode": m.custom_mode, "system_status": m.system_status}
 
+    def _undulation_m(self, lat_deg: float, lon_deg: float) -> float:
+        """EGM96 N at the position (``archytas.geoid``, the grid the nav computer uses); 0 when
+        the grid is not installed (the nav computer then sends ellipsoid heights too)."""
+        grid = getattr(self, "_geoid", None)
+        if grid is None:
+            from archytas.geoid import GeoidUnavailable, load_default
+
+            try:
+                grid = load_default()
+            except (GeoidUnavailable, OSError, ValueError):
+                grid = False
+            self._geoid = grid
+        return grid.undulation_m(lat_deg, lon_deg) if grid else 0.0
+
     def _m_system_time(self, m, now_s):
         if m.time_unix_usec == 0:  # MAVLink: 0 = the sender has no UNIX time
             return
@@ -206,8 +221,10 @@ class LiveState:
         self.boot_to_gps_s = unix_to_gps_s(m.time_unix_usec / 1e6) - m.time_boot_ms / 1e3
 
     def _m_global_position_int(self, m, now_s):
-        lat, lon, alt = m.lat / 1e7, m.lon / 1e7, m.alt / 1e3
-        p = {"lat_deg": lat, "lon_deg": lon, "alt_m": alt, "relative_alt_m": m.relative_alt / 1e3,
+        lat, lon, alt_msl = m.lat / 1e7, m.lon / 1e7, m.alt / 1e3
+        alt = alt_msl + self._undulation_m(lat, lon)  # ellipsoid height
+        p = {"lat_deg": lat, "lon_deg": lon, "alt_m": alt, "alt_msl_m": alt_msl,
+             "relative_alt_m": m.relative_alt / 1e3,
              "ve_mps": m.vy / 100.0, "vn_mps": m.vx / 100.0, "vu_mps": -m.vz / 100.0,
              "heading_deg": m.hdg / 100.0 if m.hdg != 65535 else None,
              "time_boot_ms": m.time_boot_ms}

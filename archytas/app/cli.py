@@ -34,7 +34,7 @@ DELEGATED: tuple[tuple[str, str, str, str], ...] = (
 
 EXAMPLES = {
     "run": "example: archytas run approach --seed 3 --profile modern --out runs/a3",
-    "up": "example: archytas up approach --mavlink-port 14550 --dashboard-port 8765",
+    "up": "example: archytas up approach --dashboard-port 8765",
     "report": "example: archytas report runs/a3",
     "scenarios": "example: archytas scenarios",
 }
@@ -183,7 +183,9 @@ def _parser() -> tuple[StrictParser, dict[str, StrictParser]]:
                        epilog=EXAMPLES["up"])
     _add_overrides(u)
     u.add_argument("--dashboard-port", type=int, default=8765)
-    u.add_argument("--mavlink-port", type=int, default=14550)
+    u.add_argument("--mavlink-port", type=int, default=None,
+                   help="udp port of the bench's own monitor (default: a free one; ground "
+                        "stations get the scenario's [nav] mavlink_out, udp 14550)")
     u.add_argument("--zenoh-port", type=int, default=7447)
     u.add_argument("--no-gnss-bridge", action="store_true",
                    help="do not serve UBX/RTCM 3 on TCP, a pty and NTRIP")

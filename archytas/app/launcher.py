@@ -89,8 +89,12 @@ class Bench:
                  can_channel: str | None = None, mavlink_port: int | None = None,
                  dashboard_port: int | None = 0, nodes: list[str] | None = None,
                  extra_env: dict[str, str] | None = None, specs: list[NodeSpec] | None = None,
-                 acl: bool | None = None):
+                 acl: bool | None = None, gcs: bool = False):
+        """``gcs``: a bench for ground stations (``up``): the nav computer also serves the
+        scenario's ``[nav] mavlink_out`` (QGroundControl's 14550 by default); otherwise only the
+        bench's own monitor on ``mavlink_port`` (a run never sends to a user's ground station)."""
         self.sc = sc
+        self.gcs = gcs
         self.run_dir = run_dir
         self.zenoh_port = zenoh_port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.zenoh_port}"
@@ -162,6 +166,8 @@ class Bench:
         if env.get("CAN_INTERFACE", "archytas_loopback") == "archytas_loopback":
             env["CAN_INTERFACE"] = "archytas_loopback"
             env["CAN_CHANNEL"] = self.can_channel
+        if not self.gcs:
+            env.setdefault("ARCHYTAS_MAVLINK_OUT", "none")
         env.update(self.extra_env)
         return env
 
@@ -622,16 +628,37 @@ def _bridge_addresses(bench: Bench, timeout_s: float = 10.0) -> str:
     return f"(the bridge wrote no {path.name} within {timeout_s:g} s)"
 
 
+def mavlink_key_for_run(run_dir: Path) -> tuple[dict[str, str], str | None]:
+    """A MAVLink signing passphrase for this run (``RUN/mavlink.key``, 0600 from its creation),
+    unless the user configured one or opted out of signing; (environment for the nodes, the
+    passphrase to show or None)."""
+    import secrets
+
+    from archytas.mavlink_security import ENV_KEY, ENV_KEY_FILE, ENV_UNSIGNED
+
+    if os.environ.get(ENV_KEY) or os.environ.get(ENV_KEY_FILE) or os.environ.get(ENV_UNSIGNED):
+        return {}, None
+    phrase = secrets.token_urlsafe(18)  # a passphrase (sha256 of it is the key), not raw hex
+    path = run_dir / "mavlink.key"
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        fh.write(phrase + "\n")
+    return {ENV_KEY_FILE: str(path)}, phrase
+
+
 def up(scenario: str, out_dir: Path | None = None, overrides: dict[str, Any] | None = None, *,
-       dashboard_port: int = 8765, mavlink_port: int = 14550, zenoh_port: int = 7447,
+       dashboard_port: int = 8765, mavlink_port: int | None = None, zenoh_port: int = 7447,
        force: bool = False) -> int:
-    """Realtime bench for a ground station; Ctrl-C stops it and leaves no orphan."""
+    """Realtime bench for a ground station; Ctrl-C stops it and leaves no orphan.  The nav
+    computer sends to the scenario's ``[nav] mavlink_out`` (QGroundControl's udp 14550 by
+    default) and to the bench's own monitor on ``mavlink_port`` (a free port unless given)."""
     ov = dict(overrides or {})
     if ov.get("gnss_bridge.enabled") is None and not os.environ.get("ARCHYTAS_GNSS_BRIDGE"):
         ov["gnss_bridge.enabled"] = True  # a live bench serves the GNSS wires to standard tools
     sc, run_dir = prepare(scenario, out_dir, ov, default_mode="realtime", force=force)
+    key_env, phrase = mavlink_key_for_run(run_dir)
     bench = Bench(sc, run_dir, zenoh_port=zenoh_port, mavlink_port=mavlink_port,
-                  dashboard_port=dashboard_port)
+                  dashboard_port=dashboard_port, gcs=True, extra_env=key_env)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -640,9 +667,16 @@ def up(scenario: str, out_dir: Path | None = None, overrides: dict[str, Any] | N
     try:
         bench.start()
         print(f"bench up: run folder {run_dir}", file=sys.stderr)
-        print(f"  MAVLink to udp 127.0.0.1:{bench.mavlink_port}; dashboard "
+        print(f"  MAVLink: {', '.join(sc.nav.mavlink_out) or 'no ground-station endpoint'} "
+              f"(the bench's monitor on udp 127.0.0.1:{bench.mavlink_port}); dashboard "
               f"http://127.0.0.1:{dashboard_port}/ ; zenoh {bench.endpoint}; Ctrl-C stops",
               file=sys.stderr)
+        if phrase is not None:
+            print(f"  MAVLink signing: reads need no key; to set parameters or inject faults sign "
+                  f"with passphrase {phrase} (MAVProxy: signing key {phrase}; pymavlink: "
+                  "setup_signing(hashlib.sha256(passphrase).digest())), key file "
+                  f"{run_dir / 'mavlink.key'}; ARCHYTAS_MAVLINK_UNSIGNED=1 runs without it",
+                  file=sys.stderr)
         if sc.gnss_bridge.enabled:
             print(f"  GNSS: {_bridge_addresses(bench)}", file=sys.stderr)
         announced = False

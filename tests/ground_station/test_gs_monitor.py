@@ -135,9 +135,15 @@ def test_live_error_against_truth_uses_system_time():
     est_enu = (true_enu[0] + 1.5, true_enu[1] - 0.7, true_enu[2] + 2.0)
     lat, lon, alt = frames.ecef_to_geodetic(frames.enu_to_ecef(est_enu, o.lat_rad,
                                                                o.lon_rad, o.alt_m))
+    # GLOBAL_POSITION_INT.alt is above MSL (MAVLink common.xml), as the nav computer sends it:
+    # ellipsoid height - N (EGM96, archytas.geoid; N ~ -33 m here, so an ellipsoid height read as
+    # MSL would put the estimate 33 m off)
+    from archytas.geoid import load_default
+
+    n_m = load_default().undulation_m(math.degrees(lat), math.degrees(lon))
     msgs.append(mav.MAVLink_global_position_int_message(
         1000, int(round(math.degrees(lat) * 1e7)), int(round(math.degrees(lon) * 1e7)),
-        int(round(alt * 1e3)), 0, 0, 0, 0, 0))
+        int(round((alt - n_m) * 1e3)), 0, 0, 0, 0, 0))
     for m in msgs:
         for p in dec.parse_buffer(m.pack(enc)):
             st.on_mavlink(p, 0.0)
