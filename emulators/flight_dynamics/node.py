@@ -18,6 +18,8 @@ cleanly (Done with reason "stopped", report written, exit 0).
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import signal
 import sys
 import threading
@@ -38,7 +40,23 @@ NODE = "flight_dynamics"
 PROGRESS_EVERY_S = 10.0
 DONE_REPEATS = 5
 DONE_SPACING_S = 0.1
+# how long the clock waits for a lagging node, and for every node's READY; a slow host (a
+# User-Mode Linux guest with one CPU, a loaded CI machine) sets them longer in the environment
 STALL_LIMIT_S = 30.0
+READY_TIMEOUT_S = 60.0
+
+
+def _env_seconds(name: str, default: float) -> float:
+    raw = os.environ.get(name)
+    if raw is None or raw.strip() == "":
+        return default
+    try:
+        v = float(raw)
+    except ValueError:
+        raise SystemExit(f"{NODE}: {name}={raw!r} is not a number of seconds") from None
+    if not (math.isfinite(v) and v > 0.0):
+        raise SystemExit(f"{NODE}: {name}={raw!r} must be a positive number of seconds")
+    return v
 
 def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
@@ -50,8 +68,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--ready-timeout",
         type=float,
-        default=60.0,
-        help="seconds to wait for every lockstep node's READY (fast mode)",
+        default=None,
+        help="seconds to wait for every lockstep node's READY (fast mode; default "
+             f"$ARCHYTAS_READY_TIMEOUT_S or {READY_TIMEOUT_S:g})",
     )
 
 
@@ -86,7 +105,7 @@ def _wait_acks(gate: LockstepGate, t_s: float, stop: threading.Event) -> None:
             return
         except TimeoutError:
             waited += 0.5
-            if waited >= STALL_LIMIT_S:
+            if waited >= _env_seconds("ARCHYTAS_STALL_LIMIT_S", STALL_LIMIT_S):
                 raise
 
 
@@ -218,7 +237,9 @@ def main(ctx: NodeContext, args: argparse.Namespace) -> int:
     )
     stop = _Stop()
     stop.install()
-    return run(ctx, nodes, args.ready_timeout, stop.event)
+    ready_s = (args.ready_timeout if args.ready_timeout is not None
+               else _env_seconds("ARCHYTAS_READY_TIMEOUT_S", READY_TIMEOUT_S))
+    return run(ctx, nodes, ready_s, stop.event)
 
 
 if __name__ == "__main__":  # pragma: no cover - see __main__.py

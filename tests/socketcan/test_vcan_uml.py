@@ -67,7 +67,10 @@ def test_socketcan_tier_passes_inside_vcan_uml(tmp_path):
     t0 = time.monotonic()
     run_bench(scenario_file(tmp_path), ref, "archytas_loopback")
     t_ref = time.monotonic() - t0
+    # the guest has one CPU and the host may be busy: the bench's clock waits longer for READY
+    # and for a lagging node than on a host (measured: a 60 s READY wait missed 1 run in 6)
     cmd = [str(VCAN_UML), "env", f"{REFERENCE_ENV}={ref}", f"PYTHONPATH={REPO_ROOT}",
+           "ARCHYTAS_READY_TIMEOUT_S=600", "ARCHYTAS_STALL_LIMIT_S=300",
            sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--color=no", "-q", "-s",
            "-rfEs", "-m", "socketcan", f"--basetemp={tmp_path / 'guest'}",
            f"--junitxml={tmp_path / 'guest.xml'}", "tests/socketcan"]
