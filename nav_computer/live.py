@@ -283,6 +283,9 @@ class LiveNode:
         if newest is not None:
             self._ack(newest - nc.start_gps_s, force=True)
         rep = nc.report()
+        from archytas.bus.can_bus import can_bus_stats
+
+        rep["wires"]["can"]["bus"] = can_bus_stats(self.bus)  # receive buffer, kernel drops
         rep["queue_dropped"] = dict(loop.dropped)
         rep["item_errors"] = dict(loop.item_errors)
         rep["partition_dropped"] = {"gate": loop.partition.dropped, **nc.partition_dropped}

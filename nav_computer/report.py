@@ -81,6 +81,7 @@ def build(nc: NavComputer) -> dict[str, Any]:
         "mavlink_sent": dict(mav.counts) if mav else {},
         "mavlink_links": mav.link_report() if mav else [],
         "mavlink_received": dict(mav.rx_counts) if mav else {},
+        "mavlink_gcs": mav.gcs_report() if mav else {},
         "param_changes": [list(c) for c in nc.param_changes],
         "reproducible_by_replay": not reasons,
         "not_reproducible_because": reasons,
