@@ -132,7 +132,7 @@ def test_counter_reset_is_a_counter_jump_with_valid_crc():
     d, samples = _decode(frames)
     # sample 100 had counter 100 % 16 = 4 and now carries 0, its sample time one interval after
     # sample 99's: the decoder resyncs on it at once (all seven frames, a later sample time; see
-    # contracts/imu_can.py ImuCanDecoder): one counter_jump, no sample lost; the CRCs stay valid
+    # contracts/imu_can/assembler.py ImuCanDecoder): one counter_jump, no sample lost; the CRCs stay valid
     assert d.rejected["bad_crc"] == 0
     assert d.rejected["out_of_order"] == 0 and d.rejected["duplicate"] == 0
     assert d.rejected["counter_jump"] == 1 and d.resyncs == 1

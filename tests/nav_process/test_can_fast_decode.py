@@ -1,6 +1,6 @@
 """The IMU driver with the shared codec's compiled decode (its default) against the driver with
 cantools' reference decode (``fast_decode=False``), on a stream holding every reject reason of
-archytas/contracts/imu_can.py: the same samples bit for bit, the same counts."""
+archytas/contracts/imu_can/assembler.py: the same samples bit for bit, the same counts."""
 
 from __future__ import annotations
 

@@ -163,7 +163,7 @@ def test_candump_on_the_live_bus_equals_can_log_and_cantools_reads_it(runs):
     _, sock, _, dump = runs
     live, logged = frames_of(dump), frames_of(sock / "can.log")
     assert len(logged) > 0 and live == logged
-    dbc = REPO_ROOT / "archytas" / "contracts" / "imu_can.dbc"
+    dbc = REPO_ROOT / "archytas" / "contracts" / "imu_can" / "imu_can.dbc"
     head = "\n".join(dump.read_text().splitlines()[:70]) + "\n"  # ten samples
     out = subprocess.run([sys.executable, "-m", "cantools", "decode", str(dbc)], input=head,
                          capture_output=True, text=True, timeout=60, check=True).stdout
