@@ -1,18 +1,20 @@
-"""Monte Carlo campaigns: ``run_campaign(scenario, runs, out_dir)`` (``archytas campaign``).
+"""Monte Carlo campaigns and parameter sweeps on Dask distributed (``archytas campaign``).
 
-N runs of one scenario with seeds ``base + i`` (base = the scenario's seed or
-``overrides["seed"]``), in fast mode, up to ``jobs`` at once; each run gets its own Zenoh port,
-CAN channel and MAVLink port so runs never hear each other.  A failed run is recorded and the
-others go on.  Aggregates, per estimator:
+``run_campaign`` resolves and validates the plan (``campaign_plan.build_plan``: cells x seeds;
+a bad scenario, key or value is refused before anything is submitted), then runs every run not
+already done as one Dask task (``campaign_worker.run_task``: the whole bench through the
+launcher on leased loopback ports, into ``<out>/<cell>-s<seed>/``):
 
-- accuracy: the per-run horizontal/vertical 95 % figures (mean, worst) and the pooled mean and
-  sigma of the per-axis errors (seed Table 4.2 layout);
-- consistency: the Monte Carlo average NEES.  At each output time k the position NEES of the N
-  runs is averaged; for a consistent filter N * mean ~ chi2(3N), so the mean must lie within
-  ``metrics.chi2_mean_bounds(3, N)`` at about 95 % of the times (Bar-Shalom et al. 5.4.2; for
-  11 states and 50 runs the interval is [9.74, 12.34]).
-
-Writes ``campaign.json``, ``campaign.md`` and ``campaign_nees.png`` into ``out_dir``.
+- scheduler: an embedded ``LocalCluster`` on 127.0.0.1 by default, one worker *process* per CPU
+  with one thread each (a run is eight processes of its own; threads would only share one GIL
+  for the launcher's loop), or ``scheduler="tcp://HOST:8786"`` for a running cluster;
+- a task that raises is retried ``retries`` times (Dask ``retries``); a task whose worker dies is
+  rescheduled by the scheduler up to ``distributed.scheduler.allowed-failures`` times (set to
+  ``retries`` for the embedded cluster); a run that still fails is reported and the others go on;
+- resumable: a run folder with a complete result for the same cell scenario and seed is read
+  back, not rerun; a run folder holding a *different* scenario under the same name is refused;
+- afterwards: ``campaign.parquet`` / ``campaign.csv`` (one row per run, every figure;
+  ``campaign_table``), ``campaign.json``, ``campaign.md`` and PNGs (``campaign_report``).
 """
 
 from __future__ import annotations
@@ -20,177 +22,26 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import sys
-import threading
 import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
+import uuid
 from pathlib import Path
+from typing import Any
 
-import numpy as np
+from archytas.app import campaign_report, campaign_table
+from archytas.app.campaign_plan import (
+    Plan,
+    Task,
+    build_plan,
+    load_sweep_file,
+    merge_sweeps,
+    sweep_from_args,
+)
+from archytas.app.campaign_worker import RESULT_FILE, is_complete, run_task
+from archytas.scenario import ConfigError
 
-from ground_station import metrics, runio
-
-_port_lock = threading.Lock()
-_ports_taken: set[int] = set()
-
-
-def _free_port(kind: int) -> int:
-    """A free loopback port not handed out before in this process (runs start concurrently)."""
-    with _port_lock:
-        for _ in range(100):
-            with socket.socket(socket.AF_INET, kind) as s:
-                s.bind(("127.0.0.1", 0))
-                p = s.getsockname()[1]
-            if p not in _ports_taken:
-                _ports_taken.add(p)
-                return p
-    raise RuntimeError("no free port")
-
-
-def nees_series(run_dir: Path, name: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """(time since scenario start, position NEES) of one estimator of one run folder, inside the
-    evaluation window; None when the nav output has no covariance."""
-    from ground_station.evaluate import approach_window
-
-    geo = runio.load_geometry(run_dir)
-    truth = runio.load_truth(run_dir, geo)
-    c = runio.read_csv_columns(run_dir / f"nav_{name}.csv")
-    if not c or not all(k in c for k in ("sig_e_m", "sig_n_m", "sig_u_m")):
-        return None
-    t = c["gps_s"]
-    ref, inside = runio.interp_truth(truth, t)
-    err = runio.nav_enu(c, geo) - ref
-    z = np.zeros(len(t))
-    cov = metrics.covariance_enu(
-        c["sig_e_m"],
-        c["sig_n_m"],
-        c["sig_u_m"],
-        c.get("cov_en_m2", z),
-        c.get("cov_eu_m2", z),
-        c.get("cov_nu_m2", z),
-    )
-    ok = inside & np.isfinite(err).all(axis=1) & np.isfinite(cov).all(axis=(1, 2))
-    ok &= (c["sig_e_m"] > 0) & (c["sig_n_m"] > 0) & (c["sig_u_m"] > 0)
-    w = approach_window(geo, truth)
-    if w is not None:
-        ok &= (t >= w[0]) & (t <= w[1])
-    if not ok.any():
-        return None
-    return t[ok] - geo.start_gps_s, metrics.nees(err[ok], cov[ok])
-
-
-def monte_carlo_nees(series: list[tuple[np.ndarray, np.ndarray]], dt_s: float = 0.1) -> dict:
-    """Average NEES across runs on a common time grid (nearest sample within dt/2 per run)."""
-    n = len(series)
-    if n == 0:
-        return {"runs": 0}
-    t_lo = max(s[0][0] for s in series)
-    t_hi = min(s[0][-1] for s in series)
-    if t_hi <= t_lo:
-        return {"runs": n, "error": "runs do not overlap in time"}
-    grid = np.arange(t_lo, t_hi + 1e-9, dt_s)
-    vals = np.full((n, len(grid)), np.nan)
-    for i, (t, q) in enumerate(series):
-        j = np.clip(np.searchsorted(t, grid), 1, len(t) - 1)
-        j = np.where(np.abs(t[j - 1] - grid) <= np.abs(t[j] - grid), j - 1, j)
-        good = np.abs(t[j] - grid) <= dt_s / 2
-        vals[i, good] = q[j[good]]
-    full = np.isfinite(vals).all(axis=0)
-    avg = vals[:, full].mean(axis=0)
-    lo, hi = metrics.chi2_mean_bounds(3, n)
-    inside = (avg >= lo) & (avg <= hi)
-    return {
-        "runs": n, "dof": 3, "times": int(full.sum()), "bounds_95": [lo, hi],
-        "mean": float(avg.mean()) if avg.size else None,
-        "fraction_of_times_within_bounds": float(inside.mean()) if avg.size else None,
-        "fraction_above": float((avg > hi).mean()) if avg.size else None,
-        "fraction_below": float((avg < lo).mean()) if avg.size else None,
-        "_t": grid[full], "_avg": avg,
-    }
-
-
-def _aggregate(results: list[dict], out_dir: Path) -> dict:
-    ok = [r for r in results if r.get("ok")]
-    ests = sorted({e for r in ok for e in (r["report"].get("navigation") or {})})
-    agg: dict[str, dict] = {}
-    for name in ests:
-        per = [(r, r["report"]["navigation"][name]) for r in ok
-               if name in (r["report"].get("navigation") or {})]
-        per = [(r, e) for r, e in per if e.get("samples")]
-        if not per:
-            continue
-        h95 = np.array([e["horizontal_95_m"] for _, e in per])
-        v95 = np.array([e["vertical_95_m"] for _, e in per])
-        means = np.array([e["position_error_enu_m"]["mean"] for _, e in per])
-        stds = np.array([e["position_error_enu_m"]["std"] for _, e in per])
-        ns = np.array([e["samples"] for _, e in per], float)
-        # pooled mean and sigma from per-run (n, mean, std): law of total variance
-        pm = (ns[:, None] * means).sum(0) / ns.sum()
-        pvar = (((ns[:, None] - 1) * stds**2).sum(0) + (ns[:, None] * (means - pm) ** 2).sum(0)) / (
-            ns.sum() - 1)
-        a = {
-            "runs": len(per),
-            "position_error_enu_m": {"mean": pm.tolist(), "std": np.sqrt(pvar).tolist()},
-            "horizontal_95_m": {"mean": float(h95.mean()), "max": float(h95.max()),
-                                "min": float(h95.min())},
-            "vertical_95_m": {"mean": float(v95.mean()), "max": float(v95.max()),
-                              "min": float(v95.min())},
-            "requirements_met_all_runs": {
-                q.name: bool((h95 <= q.horizontal_95_m).all() and (v95 <= q.vertical_95_m).all())
-                for q in metrics.REQUIREMENTS},
-        }
-        series = []
-        for r, _ in per:
-            try:
-                s = nees_series(Path(r["run_dir"]), name)
-            except (OSError, KeyError, ValueError):
-                s = None
-            if s is not None:
-                series.append(s)
-        if series:
-            mc = monte_carlo_nees(series)
-            t, avg = mc.pop("_t", None), mc.pop("_avg", None)
-            a["nees"] = mc
-            if t is not None and len(t):
-                from ground_station import plots
-
-                a["nees_plot"] = plots.nees_plot(out_dir / f"campaign_nees_{name}.png",
-                                                 {f"{name} (average of {len(series)})": (t, avg)},
-                                                 tuple(mc["bounds_95"]))
-        agg[name] = a
-    return agg
-
-
-def _markdown(c: dict) -> str:
-    L = [f"# Monte Carlo campaign: {c['scenario']}, {c['runs']} runs", "",
-         f"Seeds {c['seeds'][0]}..{c['seeds'][-1]}; {c['succeeded']} succeeded, "
-         f"{c['failed']} failed; "
-         f"wall {c['wall_s']:.1f} s with {c['jobs']} in parallel.", ""]
-    for name, a in c["estimators"].items():
-        pe = a["position_error_enu_m"]
-        L += [f"## {name} ({a['runs']} runs)", "",
-              "| | X error [m] | Y error [m] | Z error [m] |", "|---|---|---|---|",
-              "| μ (pooled) | " + " | ".join(f"{v:.4f}" for v in pe["mean"]) + " |",
-              "| σ (pooled) | " + " | ".join(f"{v:.4f}" for v in pe["std"]) + " |", "",
-              f"Horizontal 95 %: mean {a['horizontal_95_m']['mean']:.2f} m, worst "
-              f"{a['horizontal_95_m']['max']:.2f} m; vertical 95 %: mean "
-              f"{a['vertical_95_m']['mean']:.2f} m, worst {a['vertical_95_m']['max']:.2f} m.", "",
-              "Requirements met in every run: " + ", ".join(
-                  f"{k} {'yes' if v else 'no'}" for k, v in a["requirements_met_all_runs"].items())
-              + "."]
-        n = a.get("nees")
-        if n and n.get("mean") is not None:
-            L += ["", f"Monte Carlo average NEES (3-D position, {n['runs']} runs): mean "
-                      f"{n['mean']:.2f}; chi-square 95 % bounds [{n['bounds_95'][0]:.2f}, "
-                      f"{n['bounds_95'][1]:.2f}]; inside at "
-                      f"{100 * n['fraction_of_times_within_bounds']:.1f} % of {n['times']} times."]
-            if a.get("nees_plot"):
-                L += ["", f"![NEES]({a['nees_plot']})"]
-        L.append("")
-    if c["failures"]:
-        L += ["## Failed runs", ""] + [f"- seed {f['seed']}: {f['error']}" for f in c["failures"]]
-    return "\n".join(L) + "\n"
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_DASHBOARD = "127.0.0.1:8787"
 
 
 class _Bar:
@@ -204,92 +55,246 @@ class _Bar:
         if self.enabled:
             w = 30
             k = int(w * self.done / max(self.total, 1))
+            end = "\n" if self.done == self.total or not sys.stderr.isatty() else ""
             sys.stderr.write(f"\rcampaign [{'#' * k}{'.' * (w - k)}] {self.done}/{self.total}"
-                             f" failed {self.failed}  {time.monotonic() - self.t0:.0f} s")
+                             f" failed {self.failed}  {time.monotonic() - self.t0:.0f} s{end}")
             sys.stderr.flush()
-            if self.done == self.total:
-                sys.stderr.write("\n")
 
 
-def run_campaign(scenario: str, runs: int, out_dir: Path, jobs: int | None = os.cpu_count(),
-                 overrides: dict | None = None, progress: bool = True) -> dict:
-    """Run ``runs`` seeds of ``scenario`` in parallel (``jobs`` at once) through
-    ``archytas.app.launcher.run`` and write one campaign report; returns the campaign dict."""
-    from archytas.app import launcher
-    from archytas.scenario import load_scenario
+def check_scheduler(address: str) -> str:
+    """``tcp://HOST:PORT`` (or ``tls://``, ``inproc://``), refused otherwise."""
+    proto, sep, rest = address.partition("://")
+    host, colon, port = rest.rpartition(":")
+    if not sep or proto not in ("tcp", "tls", "inproc") or (
+            proto != "inproc" and (not colon or not host or not port.isdigit())):
+        raise ConfigError(f"--scheduler {address!r}: expected tcp://HOST:PORT, e.g. "
+                          "tcp://10.0.0.5:8786")
+    return address
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    ov = dict(overrides or {})
-    base = int(ov.pop("seed", None) if ov.get("seed") is not None else load_scenario(scenario).seed)
-    ov.setdefault("mode", "fast")
-    seeds = [base + i for i in range(runs)]
-    jobs = max(1, min(jobs or 1, runs))
-    bar = _Bar(runs, progress)
-    t0 = time.monotonic()
 
-    def one(i: int, seed: int) -> dict:
-        run_dir = out_dir / f"run-{i:03d}-s{seed}"
+def open_client(scheduler: str | None, workers: int | None, *, retries: int,
+                dashboard: str | None, processes: bool = True):
+    """(client, cluster or None).  The embedded cluster: ``workers`` processes (default: the
+    machine's CPUs), one thread each, listening on 127.0.0.1 only."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(check_scheduler(scheduler), timeout="30s"), None
+    n = workers or os.cpu_count() or 1
+    extra: dict[str, Any] = {}
+    if processes:  # threads (processes=False) talk in-process, no address at all
+        extra.update(host="127.0.0.1", scheduler_port=0)
+        # workers import archytas from this checkout (the nodes they start do too)
+        pp = os.environ.get("PYTHONPATH")
+        extra["env"] = {"PYTHONPATH": os.pathsep.join([str(REPO_ROOT)] + ([pp] if pp else []))}
+    with dask.config.set({"distributed.scheduler.allowed-failures": retries}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes,
+                               dashboard_address=dashboard if dashboard else None,
+                               silence_logs=40, **extra)
+    return Client(cluster), cluster
+
+
+def dashboard_text(client) -> str:
+    import importlib.util
+
+    if importlib.util.find_spec("bokeh") is None:
+        return "Dask dashboard: not available (needs bokeh: pip install 'bokeh>=3.1')"
+    link = getattr(client, "dashboard_link", None)
+    return f"Dask dashboard: {link}" if link else "Dask dashboard: off"
+
+
+def _refuse_foreign_runs(plan: Plan, out: Path) -> list[Task]:
+    """Tasks still to run; refuses a run folder that holds another scenario's finished run."""
+    todo = []
+    for t in plan.tasks:
+        d = out / t.run_name
+        if is_complete(d, t) is not None:
+            continue
         try:
-            rep = launcher.run(
-                scenario, out_dir=run_dir, overrides={**ov, "seed": seed}, progress=False,
-                zenoh_port=_free_port(socket.SOCK_STREAM),
-                can_channel=f"239.74.67.{10 + i % 240}:{_free_port(socket.SOCK_DGRAM)}",
-                mavlink_port=_free_port(socket.SOCK_DGRAM), dashboard_port=0)
-            return {"index": i, "seed": seed, "run_dir": str(run_dir), "ok": True, "report": rep}
-        except Exception as exc:  # noqa: BLE001 - a failed run is reported, the others go on
-            return {"index": i, "seed": seed, "run_dir": str(run_dir), "ok": False,
-                    "error": f"{type(exc).__name__}: {exc}"}
+            res = json.loads((d / RESULT_FILE).read_text())
+        except (OSError, ValueError):
+            res = None
+        if res is not None:
+            raise ConfigError(f"{d} holds a finished run of another scenario or seed; use "
+                              "another --out (a campaign folder resumes the same campaign)")
+        todo.append(t)
+    return todo
 
-    results: list[dict] = []
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
-        futs = [pool.submit(one, i, s) for i, s in enumerate(seeds)]
-        for f in as_completed(futs):
-            r = f.result()
-            results.append(r)
-            bar.update(r["ok"])
-    results.sort(key=lambda r: r["index"])
-    camp = {
-        "scenario": scenario, "runs": runs, "seeds": seeds, "jobs": jobs, "overrides": ov,
-        "wall_s": time.monotonic() - t0,
-        "succeeded": sum(r["ok"] for r in results), "failed": sum(not r["ok"] for r in results),
-        "failures": [{"seed": r["seed"], "run_dir": r["run_dir"], "error": r["error"]}
-                     for r in results if not r["ok"]],
-        "results": [{"seed": r["seed"], "run_dir": r["run_dir"], "ok": r["ok"],
+
+def run_campaign(scenario: str, runs: int | None, out_dir: Path, jobs: int | None = None,
+                 overrides: dict | None = None, progress: bool = True, *,
+                 sweep: dict | None = None, scheduler: str | None = None, client=None,
+                 retries: int = 2, dashboard: str | None = None,
+                 processes: bool = True) -> dict:
+    """Run the campaign and write its table and report; returns the campaign dict.
+
+    ``jobs`` = embedded workers (default: CPUs); ``overrides`` = the launcher's (``seed`` is the
+    base seed); ``sweep`` = ``campaign_plan`` sweep table; ``client`` = a Dask client to use
+    (the caller's cluster; nothing started or closed here)."""
+    if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
+        raise ConfigError(f"retries = {retries!r} must be an integer >= 0")
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+        raise ConfigError(f"workers = {jobs!r} must be an integer >= 1")
+    if scheduler:
+        check_scheduler(scheduler)
+    plan = build_plan(scenario, runs, overrides, sweep)  # refused here, before any submission
+    out = Path(out_dir).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    todo = _refuse_foreign_runs(plan, out)
+    (out / "campaign_plan.json").write_text(json.dumps(plan.to_json(), indent=2, default=str))
+    t0 = time.monotonic()
+    results: dict[str, dict] = {}
+    failures: list[dict] = []
+    for t in plan.tasks:
+        if t not in todo:
+            results[t.run_name] = is_complete(out / t.run_name, t) or {}
+    skipped = sorted(results)
+    own = None
+    n_workers = 0
+    sched_text = "nothing to run"
+    if todo:
+        if client is None:
+            client, own = open_client(scheduler, jobs, retries=retries, dashboard=dashboard,
+                                      processes=processes)
+        try:
+            from distributed import as_completed
+
+            n_workers = len(client.scheduler_info().get("workers", {}))
+            sched_text = client.scheduler.address if scheduler or own is None else \
+                f"embedded LocalCluster {client.scheduler.address}"
+            if progress:
+                print(f"campaign: {len(todo)} run(s) to do, {len(skipped)} already done; "
+                      f"{n_workers} worker(s) at {client.scheduler.address}", file=sys.stderr)
+                print(dashboard_text(client), file=sys.stderr)
+            nonce = uuid.uuid4().hex[:8]
+            futs = {client.submit(run_task, t, str(out), key=f"{t.key}-{nonce}",
+                                  retries=retries, pure=False): t for t in todo}
+            bar = _Bar(len(futs), progress)
+            for fut in as_completed(list(futs)):
+                t = futs[fut]
+                try:
+                    results[t.run_name] = fut.result()
+                    bar.update(True)
+                except Exception as exc:  # noqa: BLE001 -- a failed run is reported, others go on
+                    failures.append({"seed": t.seed, "cell": t.cell.index,
+                                     "run_name": t.run_name, "run_dir": str(out / t.run_name),
+                                     "error": f"{type(exc).__name__}: {exc}"})
+                    bar.update(False)
+        finally:
+            if own is not None:
+                client.close()
+                own.close()
+    wall = time.monotonic() - t0
+    return _finish(plan, out, results, failures, skipped, wall, n_workers, sched_text)
+
+
+def _finish(plan: Plan, out: Path, results: dict[str, dict], failures: list[dict],
+            skipped: list[str], wall: float, n_workers: int, sched_text: str) -> dict:
+    ok = [results[t.run_name] for t in plan.tasks if t.run_name in results]
+    rows = [r["row"] for r in ok]
+    table = campaign_table.write_table(rows, out) if rows else {}
+    cells_json = plan.to_json()["cells"]
+    cells = []
+    for c in cells_json:
+        rs = [r for r in ok if r["cell"] == c["index"]]
+        cells.append({**c, "runs": len(rs), "estimators": campaign_report.aggregate(
+            rs, out, "" if len(plan.cells) == 1 else f"_{c['name']}")})
+    summary = campaign_table.cell_summary(rows, cells_json)
+    camp: dict[str, Any] = {
+        "scenario": plan.scenario, "runs": len(plan.seeds), "seeds": list(plan.seeds),
+        "jobs": n_workers, "workers": n_workers, "scheduler": sched_text,
+        "overrides": plan.overrides, "sweep": plan.sweep, "swept": list(plan.swept),
+        "fingerprint": plan.fingerprint, "wall_s": wall, "rows": len(rows), "table": table,
+        "succeeded": len(ok), "failed": len(failures), "failures": failures,
+        "skipped": skipped, "ran": sorted(set(results) - set(skipped)),
+        "results": [{"seed": t.seed, "cell": t.cell.index, "run_dir": str(out / t.run_name),
+                     "ok": t.run_name in results,
                      **({"estimators": {n: {k: e.get(k) for k in
                                             ("horizontal_95_m", "vertical_95_m", "samples")}
-                                        for n, e in (r["report"].get("navigation") or {}).items()}}
-                        if r["ok"] else {"error": r["error"]})}
-                    for r in results],
+                                        for n, e in results[t.run_name]["navigation"].items()}}
+                        if t.run_name in results else
+                        {"error": next(f["error"] for f in failures
+                                       if f["run_name"] == t.run_name)})}
+                    for t in plan.tasks if t.run_name in results
+                    or any(f["run_name"] == t.run_name for f in failures)],
+        "cells": cells, "summary": summary,
+        # one cell: its aggregates at the top level too (bench/bench_accuracy.py reads these)
+        "estimators": cells[0]["estimators"] if len(cells) == 1 else {},
     }
-    camp["estimators"] = _aggregate(results, out_dir)
-    (out_dir / "campaign.json").write_text(json.dumps(camp, indent=2, sort_keys=True,
-                                                      default=float))
-    (out_dir / "campaign.md").write_text(_markdown(camp))
-    camp["report_md"] = str(out_dir / "campaign.md")
+    camp["h95_v95_plot"] = campaign_report.h95_v95_plot(cells, out / "campaign_h95_v95.png")
+    camp["heat_maps"] = campaign_report.heat_maps(summary, dict(plan.sweep.get("grid") or {}),
+                                                  out)
+    (out / "campaign.json").write_text(json.dumps(camp, indent=2, sort_keys=True, default=float))
+    (out / "campaign.md").write_text(campaign_report.markdown(camp))
+    camp["report_md"] = str(out / "campaign.md")
     return camp
 
 
-def cli(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="archytas campaign", description="Monte Carlo over seeds")
+def _parser() -> argparse.ArgumentParser:
+    from archytas.app.cli import StrictParser
+
+    p = StrictParser(
+        prog="archytas campaign",
+        description="Monte Carlo over seeds, and sweeps of scenario/fault parameters, on Dask "
+                    "(docs/campaigns.md)",
+        epilog="examples:\n"
+               "  archytas campaign approach --runs 20\n"
+               "  archytas campaign half-doublet --runs 3 --set duration_s=20 \\\n"
+               "      --sweep gnss.correction_latency_s=0,1,2\n"
+               "  archytas campaign approach --sweep-file sweeps/ramp.toml "
+               "--scheduler tcp://10.0.0.5:8786 --out /shared/camp1")
     p.add_argument("scenario")
-    p.add_argument("--runs", type=int, required=True)
-    p.add_argument("--out", type=Path, default=None)
-    p.add_argument("--jobs", type=int, default=os.cpu_count())
+    p.add_argument("--runs", type=int, default=None,
+                   help="seeds per cell (base, base+1, ...); or seeds = N in the sweep file")
+    p.add_argument("--out", type=Path, default=None,
+                   help="campaign folder (default runs/campaign-<scenario>-<time>); an existing "
+                        "one is resumed")
+    p.add_argument("--workers", "--jobs", type=int, default=None, dest="workers",
+                   help="embedded LocalCluster worker processes (default: the CPUs)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="a running Dask scheduler instead of the embedded cluster")
+    p.add_argument("--retries", type=int, default=2,
+                   help="retries of a failed run or of a run whose worker died (default 2)")
+    p.add_argument("--dashboard-address", default=DEFAULT_DASHBOARD,
+                   help=f"embedded cluster's dashboard (default {DEFAULT_DASHBOARD})")
+    p.add_argument("--no-dashboard", action="store_true")
     p.add_argument("--seed", type=int, default=None, help="base seed (default: the scenario's)")
     p.add_argument("--duration", type=float, default=None, dest="duration_s")
     p.add_argument("--profile", default=None)
     p.add_argument("--estimator", default=None)
     p.add_argument("--imu-grade", default=None)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a scenario key for every run (TOML value), e.g. 'nav.replays=[]'")
+    p.add_argument("--sweep", action="append", default=[], metavar="KEY=V1,V2",
+                   help="grid over a scenario key, e.g. faults.0.params.rate_mps=0.1,0.5")
+    p.add_argument("--random", action="append", default=[], metavar="KEY=DIST:ARGS",
+                   help="random sample, e.g. faults.0.start_s=uniform:10,30 "
+                        "(uniform, loguniform, integers, choice)")
+    p.add_argument("--samples", type=int, default=None, help="random draws per grid point")
+    p.add_argument("--sample-seed", type=int, default=None)
+    p.add_argument("--sweep-file", type=Path, default=None, help="TOML sweep (docs/campaigns.md)")
     p.add_argument("--quiet", action="store_true")
-    a = p.parse_args(argv)
+    return p
+
+
+def cli(argv: list[str] | None = None) -> int:
+    a = _parser().parse_args(argv)
     ov = {"seed": a.seed, "duration_s": a.duration_s, "gnss.profile": a.profile,
           "nav.estimator": a.estimator, "imu.grade": a.imu_grade}
     ov = {k: v for k, v in ov.items() if v is not None}
-    out = a.out or Path("runs") / f"campaign-{a.scenario}-{time.strftime('%Y%m%d-%H%M%S')}"
-    c = run_campaign(a.scenario, a.runs, out, a.jobs, ov, progress=not a.quiet)
-    print(_markdown(c))
-    print(f"campaign report: {out / 'campaign.md'}")
+    sweep = load_sweep_file(a.sweep_file) if a.sweep_file else {}
+    sweep = merge_sweeps(sweep, sweep_from_args(a.set, a.sweep, a.random, a.samples,
+                                                a.sample_seed))
+    sweep = {k: v for k, v in sweep.items() if v != {}}
+    out = a.out or Path("runs") / f"campaign-{Path(a.scenario).stem}-" \
+                                  f"{time.strftime('%Y%m%d-%H%M%S')}"
+    c = run_campaign(a.scenario, a.runs, out, a.workers, ov, progress=not a.quiet, sweep=sweep,
+                     scheduler=a.scheduler, retries=a.retries,
+                     dashboard=None if a.no_dashboard else a.dashboard_address)
+    print(campaign_report.markdown(c))
+    print(f"campaign report: {Path(c['report_md'])}")
+    print(f"campaign table: {c['table'].get('parquet', '(no run succeeded)')}")
     return 0 if c["succeeded"] else 1
 
 

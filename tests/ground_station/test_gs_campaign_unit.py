@@ -30,8 +30,9 @@ def test_campaign_aggregates_and_survives_a_failed_run(tmp_path, monkeypatch, ma
     calls = []
     monkeypatch.setattr(launcher, "run", _fake_launcher(make_run_at, 1.0, calls))
     out = tmp_path / "camp"
+    # threads in this process (processes=False), so the replaced launcher is the one called
     c = campaign.run_campaign("half-doublet", 6, out, jobs=2, overrides={"duration_s": 20},
-                              progress=False)
+                              progress=False, retries=0, processes=False)
     assert sorted(s for _, s, _ in calls) == list(range(1994, 2000))  # scenario seed + i
     assert all(kw["dashboard_port"] == 0 and kw["progress"] is False for _, _, kw in calls)
     ports = [kw["zenoh_port"] for _, _, kw in calls] + [kw["mavlink_port"] for _, _, kw in calls]
@@ -53,7 +54,8 @@ def test_campaign_aggregates_and_survives_a_failed_run(tmp_path, monkeypatch, ma
 
 def test_campaign_nees_detects_overconfidence(tmp_path, monkeypatch, make_run_at):
     monkeypatch.setattr(launcher, "run", _fake_launcher(make_run_at, 0.5, []))
-    c = campaign.run_campaign("half-doublet", 3, tmp_path / "camp", jobs=1, progress=False)
+    c = campaign.run_campaign("half-doublet", 3, tmp_path / "camp", jobs=1, progress=False,
+                              processes=False)
     n = c["estimators"]["synth"]["nees"]
     assert n["mean"] == pytest.approx(12.0, rel=0.1)  # sigma halved -> NEES x 4
     # 3 * mean / 4 ~ chi2(9): the share of times above the upper bound is P(chi2(9) > 3 hi / 4)
