@@ -37,7 +37,7 @@ from archytas.app.campaign_plan import (
     merge_sweeps,
     sweep_from_args,
 )
-from archytas.app.campaign_worker import RESULT_FILE, is_complete, run_task
+from archytas.app.campaign_worker import RESULT_FILE, is_complete, reap_orphans, run_task
 from archytas.scenario import ConfigError
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -185,6 +185,8 @@ def run_campaign(scenario: str, runs: int | None, out_dir: Path, jobs: int | Non
             if own is not None:
                 client.close()
                 own.close()
+                if sys.platform.startswith("linux"):
+                    reap_orphans(out)  # no worker is left: any bench process here is orphaned
     wall = time.monotonic() - t0
     return _finish(plan, out, results, failures, skipped, wall, n_workers, sched_text)
 

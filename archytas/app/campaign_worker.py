@@ -22,7 +22,9 @@ import json
 import math
 import os
 import shutil
+import signal
 import socket
+import sys
 import threading
 import time
 from pathlib import Path
@@ -73,8 +75,8 @@ def _alarm(e: dict) -> bool:
     kind = str(e.get("kind", ""))
     if kind.startswith("mode:init->") or kind.startswith(AVAILABILITY_KINDS):
         return False
-    if kind.startswith("integrity:") and not kind.endswith(":on"):
-        return False
+    if kind.endswith(":off"):
+        return False  # a condition ending (a wire back, an integrity flag cleared)
     return int(e.get("severity", 7)) <= SEVERITY_WARNING or kind.startswith(ALARM_KINDS)
 
 
@@ -220,6 +222,43 @@ def _count_attempt(out_dir: Path, task: Task) -> int:
     return len((d / task.run_name).read_text().splitlines())
 
 
+def _parent_alive_launcher(ppid: int) -> bool:
+    if ppid <= 1:
+        return False
+    try:
+        return Path(f"/proc/{ppid}/comm").read_text().strip().startswith("python")
+    except OSError:
+        return False
+
+
+def reap_orphans(out_dir: Path) -> list[int]:
+    """SIGKILL bench processes of this campaign whose launcher is gone: a process whose working
+    directory is one of the campaign's run folders (the launcher starts every node there) and
+    whose parent is init or a subreaper rather than a Python launcher.  A worker killed mid-run
+    takes its launcher along; PR_SET_PDEATHSIG sends its nodes SIGTERM, and a node that does not
+    finish on it would otherwise hold its ports and CPU for good.  Linux /proc only; returns the
+    PIDs killed."""
+    root = str(Path(out_dir).resolve())
+    killed = []
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            cwd = os.readlink(proc / "cwd").removesuffix(" (deleted)")
+            if not cwd.startswith(root + os.sep):
+                continue
+            status = (proc / "status").read_text()
+            ppid = int(next(x for x in status.splitlines() if x.startswith("PPid:")).split()[1])
+        except (OSError, ValueError, StopIteration):
+            continue
+        if _parent_alive_launcher(ppid):
+            continue
+        try:
+            os.kill(int(proc.name), signal.SIGKILL)
+            killed.append(int(proc.name))
+        except OSError:
+            pass
+    return killed
+
+
 def _write_cell(out: Path, task: Task) -> Path:
     """``<campaign>/.cells/<cell>.toml``: the file the launcher is given (written atomically:
     runs of one cell on several workers write the same text at once)."""
@@ -244,6 +283,7 @@ def run_task(task: Task, out_dir: str) -> dict:
     if done is not None:  # a retry after the worker died between finishing and reporting
         return done
     attempts = _count_attempt(out, task)
+    reaped = reap_orphans(out) if sys.platform.startswith("linux") else []
     if run_dir.exists():
         shutil.rmtree(run_dir)  # what a dead attempt left: never mixed into this one
     cell_path = _write_cell(out, task)
@@ -258,7 +298,7 @@ def run_task(task: Task, out_dir: str) -> dict:
     estimators = sorted((report.get("navigation") or {}).keys())
     row.update({"meta.wall_s": round(wall, 3), "meta.attempts": attempts,
                 "meta.worker": f"{socket.gethostname()}:{os.getpid()}",
-                "meta.run_dir": str(run_dir),
+                "meta.run_dir": str(run_dir), "meta.orphans_reaped": len(reaped),
                 "meta.realtime_factor": report.get("realtime_factor")})
     res = {"version": RESULT_VERSION, "seed": task.seed, "cell": task.cell.index,
            "run_name": task.run_name, "scenario_toml": task.cell.scenario_toml,

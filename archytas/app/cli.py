@@ -6,7 +6,7 @@
                                           realtime bench for a ground station, until Ctrl-C
     archytas report RUNFOLDER             re-evaluate a run folder
     archytas replay RUNFOLDER --estimator E [--out DIR] [--set FIELD=VALUE] [--tag TAG]
-    archytas campaign SCENARIO --runs N
+    archytas campaign SCENARIO --runs N [--sweep KEY=V1,V2] [--scheduler tcp://HOST:8786]
     archytas fault ...                    runtime fault command on Zenoh
     archytas scenarios                    list scenarios
 
@@ -28,7 +28,8 @@ from archytas.scenario import ConfigError, available
 DELEGATED: tuple[tuple[str, str, str, str], ...] = (
     ("replay", "nav_computer.replay", "main",
      "run the nav computer alone on a run folder's wires"),
-    ("campaign", "archytas.app.campaign", "cli", "Monte Carlo campaign over seeds"),
+    ("campaign", "archytas.app.campaign", "cli",
+     "Monte Carlo over seeds and parameter sweeps, on Dask (docs/campaigns.md)"),
     ("fault", "emulators.fault_injector", "cli", "inject a fault at run time (Zenoh)"),
 )
 

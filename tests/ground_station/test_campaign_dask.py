@@ -16,6 +16,7 @@ import os
 import signal
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -41,6 +42,21 @@ def client():
     yield c
     c.close()
     cluster.close()
+
+
+def _procs_in(folder) -> list[str]:
+    """Processes whose working directory is inside ``folder`` (the launcher starts every node in
+    its run folder)."""
+    root = str(folder.resolve())
+    out = []
+    for p in Path("/proc").glob("[0-9]*"):
+        try:
+            cwd = os.readlink(p / "cwd").removesuffix(" (deleted)")
+        except OSError:
+            continue
+        if cwd.startswith(root + os.sep):
+            out.append(f"{p.name} {cwd} {(p / 'cmdline').read_bytes()[:80]!r}")
+    return out
 
 
 def _same(a, b) -> bool:
@@ -139,9 +155,43 @@ def test_worker_killed_mid_run_is_retried_and_the_campaign_completes(client, tmp
     assert c["succeeded"] == 2 and c["failed"] == 0, c["failures"]
     rows = {r["seed"]: r for r in campaign_table.read_table(out / "campaign.parquet")}
     assert rows[40]["meta.attempts"] == 2 and rows[41]["meta.attempts"] == 1
+    # nothing of the killed attempt lives on (its nodes are reaped when their launcher is gone)
+    assert _procs_in(out) == []
     res = json.loads((out / "run-s40" / RESULT_FILE).read_text())
     assert res["row"]["meta.attempts"] == 2 and rows[40]["complementary.samples"] > 0
     print(f"MEASURED killed worker {busy[0]} (pid {pids[busy[0]]}); run retried, campaign done")
+
+
+WIRE_ALERT_S = 1.0  # docs/faults.md section 4: time to alert for the loss of a wire
+
+
+@pytest.mark.integration
+@pytest.mark.bench
+def test_fault_sweep_reports_time_to_alert_per_cell(client, tmp_path):
+    """GIVEN the rover's wire switched off at 3 s or at 4 s (a grid of one key, one seed each),
+    THEN each cell's time to alert is measured from its own onset and lies within the documented
+    1 s for a lost wire, and the per-cell table and heat map are written."""
+    out = tmp_path / "sweep"
+    off = [{"target": "gps_receiver", "type": "off", "start_s": 3.0, "duration_s": 2.0}]
+    sweep = {"set": {"nav.replays": [], "faults": off}, "grid": {"faults.0.start_s": [3.0, 4.0]}}
+    c = campaign.run_campaign("half-doublet", 1, out, overrides={"duration_s": 7.0}, sweep=sweep,
+                              client=client, progress=False)
+    assert c["succeeded"] == 2, c["failures"]
+    rows = {r["p.faults.0.start_s"]: r for r in campaign_table.read_table(
+        out / "campaign.parquet")}
+    for onset in (3.0, 4.0):
+        r = rows[onset]
+        assert r["fault_onset_s"] == onset
+        assert 0.0 < r["time_to_alert_s"] <= WIRE_ALERT_S, r["first_alarm"]
+        assert r["first_alarm"].startswith("wire:")
+    s = {x["params"]["faults.0.start_s"]: x for x in c["summary"]}
+    assert s[3.0]["time_to_alert_s"]["alerted"] == 1 == s[3.0]["time_to_alert_s"]["with_fault"]
+    assert s[4.0]["estimators"]["complementary"]["horizontal_max_m"] is not None
+    assert c["heat_maps"] == ["campaign_heat_complementary.png"]
+    assert (out / "campaign_heat_complementary.png").stat().st_size > 0
+    assert "time to alert" in (out / "campaign.md").read_text()
+    print("MEASURED time to alert, rover wire off: "
+          + ", ".join(f"onset {k}: {v['time_to_alert_s']:.2f} s" for k, v in rows.items()))
 
 
 @pytest.mark.integration
