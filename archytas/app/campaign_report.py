@@ -156,7 +156,7 @@ def _stanford(hists: list[dict], path: Path, name: str) -> dict:
         ax.set_ylim(0, top)
         ax.set_xlabel(f"{axis} protection level [m] (last column: >= {top - al / k:g} m or "
                       "unavailable)")
-        ax.set_ylabel(f"{axis} position error [m]")
+        ax.set_ylabel(f"{axis} position error [m] (last row: >= {top - al / k:g} m)")
         r = out[axis]
         ax.set_title(f"MI {r['misleading']}, HMI {r['hazardously_misleading']}, "
                      f"unavailable {r['unavailable']} of {r['samples']}", fontsize=9)
