@@ -23,6 +23,24 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "bench" / "results"
 
 
+def _bench_cores(folder: Path, wall_s: float) -> float:
+    """Sum of the node processes' CPU seconds (each run's report.json ``cpu_s``) / wall."""
+    cpu = 0.0
+    for rep in folder.glob("*/report.json"):
+        cpu += sum((json.loads(rep.read_text()).get("cpu_s") or {}).values())
+    return round(cpu / wall_s, 2) if wall_s > 0 else float("nan")
+
+
+def _cores_while_running(folder: Path) -> float:
+    """Mean over runs of the nodes' CPU seconds / the run's own wall time (report.json)."""
+    vals = []
+    for rep in folder.glob("*/report.json"):
+        r = json.loads(rep.read_text())
+        if r.get("wall_s"):
+            vals.append(sum((r.get("cpu_s") or {}).values()) / r["wall_s"])
+    return round(sum(vals) / len(vals), 2) if vals else float("nan")
+
+
 def main(argv: list[str] | None = None) -> int:
     from archytas.app import campaign, launcher
     from archytas.app.campaign_plan import build_plan
@@ -61,10 +79,15 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         client.close()
         cluster.close()
+    seq_cores = _bench_cores(work / "seq", seq_s)
+    one = _cores_while_running(work / "seq")
+    par_cores = _bench_cores(work / "dask", par_s)
     res = {"scenario": a.scenario, "runs": a.runs, "duration_s": a.duration,
            "workers": a.workers, "cpus": os.cpu_count(), "sequential_wall_s": round(seq_s, 1),
            "campaign_wall_s": round(par_s, 1), "cluster_start_s": round(start_s, 1),
            "succeeded": c["succeeded"], "throughput_ratio": round(seq_s / par_s, 2),
+           "bench_cpu_cores_sequential": seq_cores, "bench_cpu_cores_campaign": par_cores,
+           "one_bench_cores_while_running": one,
            "loadavg_before": [round(x, 2) for x in load0],
            "loadavg_after": [round(x, 2) for x in os.getloadavg()]}
     OUT.mkdir(parents=True, exist_ok=True)
@@ -79,7 +102,12 @@ def main(argv: list[str] | None = None) -> int:
         f"| campaign, LocalCluster of {a.workers} worker processes | {par_s:.1f} | "
         f"{60 * a.runs / par_s:.2f} |\n\n"
         f"Throughput ratio {res['throughput_ratio']:.2f}x (cluster start {start_s:.1f} s, paid "
-        "once per campaign, not counted).\n")
+        "once per campaign, not counted).\n\n"
+        "CPU the benches' node processes got (their user+system seconds over the wall time): "
+        f"{seq_cores} cores sequentially, {par_cores} cores as a campaign.  One bench alone "
+        f"used {one:.2f} cores while it ran (its nodes' CPU over its own wall time), so "
+        f"{a.workers} at once can gain at most about {os.cpu_count() / one:.2f}x on "
+        f"{os.cpu_count()} otherwise idle cores.\n")
     print(json.dumps(res, indent=2))
     return 0 if c["succeeded"] == a.runs else 1
 

@@ -146,8 +146,9 @@ def run_campaign(scenario: str, runs: int | None, out_dir: Path, jobs: int | Non
     t0 = time.monotonic()
     results: dict[str, dict] = {}
     failures: list[dict] = []
+    pending = {t.run_name for t in todo}
     for t in plan.tasks:
-        if t not in todo:
+        if t.run_name not in pending:
             results[t.run_name] = is_complete(out / t.run_name, t) or {}
     skipped = sorted(results)
     own = None
