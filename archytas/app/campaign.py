@@ -37,6 +37,7 @@ from archytas.app.campaign_plan import (
     merge_sweeps,
     sweep_from_args,
 )
+from archytas.app.campaign_store import Store
 from archytas.app.campaign_worker import RESULT_FILE, is_complete, reap_orphans, run_task
 from archytas.scenario import ConfigError
 
@@ -104,25 +105,24 @@ def dashboard_text(client) -> str:
     return f"Dask dashboard: {link}" if link else "Dask dashboard: off"
 
 
-def _refuse_foreign_runs(plan: Plan, out: Path) -> list[Task]:
-    """Tasks still to run; refuses a run folder that holds another scenario's finished run."""
-    todo = []
+def _refuse_foreign_runs(plan: Plan, store: Store) -> tuple[list[Task], dict[str, dict]]:
+    """(tasks still to run, results of those done); refuses a run folder that holds another
+    scenario's finished run."""
+    todo, done = [], {}
     for t in plan.tasks:
-        d = out / t.run_name
-        if is_complete(d, t) is not None:
-            continue
-        try:
-            res = json.loads((d / RESULT_FILE).read_text())
-        except (OSError, ValueError):
-            res = None
+        res = is_complete(store, t)
         if res is not None:
-            raise ConfigError(f"{d} holds a finished run of another scenario or seed; use "
-                              "another --out (a campaign folder resumes the same campaign)")
+            done[t.run_name] = res
+            continue
+        if store.read_text(f"{t.run_name}/{RESULT_FILE}") is not None:
+            raise ConfigError(f"{store.where(t.run_name)} holds a finished run of another "
+                              "scenario or seed; use another --out (a campaign folder resumes "
+                              "the same campaign)")
         todo.append(t)
-    return todo
+    return todo, done
 
 
-def run_campaign(scenario: str, runs: int | None, out_dir: Path, jobs: int | None = None,
+def run_campaign(scenario: str, runs: int | None, out_dir: Path | str, jobs: int | None = None,
                  overrides: dict | None = None, progress: bool = True, *,
                  sweep: dict | None = None, scheduler: str | None = None, client=None,
                  retries: int = 2, dashboard: str | None = None,
@@ -139,17 +139,17 @@ def run_campaign(scenario: str, runs: int | None, out_dir: Path, jobs: int | Non
     if scheduler:
         check_scheduler(scheduler)
     plan = build_plan(scenario, runs, overrides, sweep)  # refused here, before any submission
-    out = Path(out_dir).resolve()
-    out.mkdir(parents=True, exist_ok=True)
-    todo = _refuse_foreign_runs(plan, out)
+    try:
+        store = Store(out_dir)
+        store.mkdir()
+    except (ValueError, OSError) as exc:
+        raise ConfigError(f"--out {out_dir}: {exc}") from None
+    out = store.local
+    todo, results = _refuse_foreign_runs(plan, store)
     (out / "campaign_plan.json").write_text(json.dumps(plan.to_json(), indent=2, default=str))
+    store.upload_files(["campaign_plan.json"])
     t0 = time.monotonic()
-    results: dict[str, dict] = {}
     failures: list[dict] = []
-    pending = {t.run_name for t in todo}
-    for t in plan.tasks:
-        if t.run_name not in pending:
-            results[t.run_name] = is_complete(out / t.run_name, t) or {}
     skipped = sorted(results)
     own = None
     n_workers = 0
@@ -169,8 +169,9 @@ def run_campaign(scenario: str, runs: int | None, out_dir: Path, jobs: int | Non
                       f"{n_workers} worker(s) at {client.scheduler.address}", file=sys.stderr)
                 print(dashboard_text(client), file=sys.stderr)
             nonce = uuid.uuid4().hex[:8]
-            futs = {client.submit(run_task, t, str(out), key=f"{t.key}-{nonce}",
-                                  retries=retries, pure=False): t for t in todo}
+            where = store.url if store.remote else str(out)
+            futs = {client.submit(run_task, t, where, key=f"{t.key}-{nonce}", retries=retries,
+                                  pure=False): t for t in todo}
             bar = _Bar(len(futs), progress)
             for fut in as_completed(list(futs)):
                 t = futs[fut]
@@ -179,7 +180,8 @@ def run_campaign(scenario: str, runs: int | None, out_dir: Path, jobs: int | Non
                     bar.update(True)
                 except Exception as exc:  # noqa: BLE001 -- a failed run is reported, others go on
                     failures.append({"seed": t.seed, "cell": t.cell.index,
-                                     "run_name": t.run_name, "run_dir": str(out / t.run_name),
+                                     "run_name": t.run_name,
+                                     "run_dir": store.where(t.run_name),
                                      "error": f"{type(exc).__name__}: {exc}"})
                     bar.update(False)
         finally:
@@ -189,11 +191,12 @@ def run_campaign(scenario: str, runs: int | None, out_dir: Path, jobs: int | Non
                 if sys.platform.startswith("linux"):
                     reap_orphans(out)  # no worker is left: any bench process here is orphaned
     wall = time.monotonic() - t0
-    return _finish(plan, out, results, failures, skipped, wall, n_workers, sched_text)
+    return _finish(plan, store, results, failures, skipped, wall, n_workers, sched_text)
 
 
-def _finish(plan: Plan, out: Path, results: dict[str, dict], failures: list[dict],
+def _finish(plan: Plan, store: Store, results: dict[str, dict], failures: list[dict],
             skipped: list[str], wall: float, n_workers: int, sched_text: str) -> dict:
+    out = store.local  # the report is written here (and uploaded when the store is a URL)
     ok = [results[t.run_name] for t in plan.tasks if t.run_name in results]
     rows = [r["row"] for r in ok]
     table = campaign_table.write_table(rows, out) if rows else {}
@@ -211,7 +214,7 @@ def _finish(plan: Plan, out: Path, results: dict[str, dict], failures: list[dict
         "fingerprint": plan.fingerprint, "wall_s": wall, "rows": len(rows), "table": table,
         "succeeded": len(ok), "failed": len(failures), "failures": failures,
         "skipped": skipped, "ran": sorted(set(results) - set(skipped)),
-        "results": [{"seed": t.seed, "cell": t.cell.index, "run_dir": str(out / t.run_name),
+        "results": [{"seed": t.seed, "cell": t.cell.index, "run_dir": store.where(t.run_name),
                      "ok": t.run_name in results,
                      **({"estimators": {n: {k: e.get(k) for k in
                                             ("horizontal_95_m", "vertical_95_m", "samples")}
@@ -230,7 +233,10 @@ def _finish(plan: Plan, out: Path, results: dict[str, dict], failures: list[dict
                                                   out)
     (out / "campaign.json").write_text(json.dumps(camp, indent=2, sort_keys=True, default=float))
     (out / "campaign.md").write_text(campaign_report.markdown(camp))
-    camp["report_md"] = str(out / "campaign.md")
+    store.upload_files(sorted(p.name for p in out.glob("campaign*") if p.is_file()))
+    camp["report_md"] = store.where("campaign.md")
+    camp["table"] = {k: store.where(Path(v).name) for k, v in table.items()}
+    camp["out"] = store.where("")
     return camp
 
 
@@ -296,7 +302,7 @@ def cli(argv: list[str] | None = None) -> int:
                      scheduler=a.scheduler, retries=a.retries,
                      dashboard=None if a.no_dashboard else a.dashboard_address)
     print(campaign_report.markdown(c))
-    print(f"campaign report: {Path(c['report_md'])}")
+    print(f"campaign report: {c['report_md']}")
     print(f"campaign table: {c['table'].get('parquet', '(no run succeeded)')}")
     return 0 if c["succeeded"] else 1
 

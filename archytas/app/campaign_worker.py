@@ -6,7 +6,8 @@ The run goes through ``archytas.app.launcher.run`` on leased loopback ports
 ``campaign_result.json`` into the run folder, last: a run folder is complete when that file is
 there and names the same cell scenario and seed (a resumed campaign skips it).  A run folder left
 by a dead attempt is removed before the next attempt, which counts itself in
-``<campaign>/.attempts/<run name>``.
+``<campaign>/.attempts/<run name>/`` (a file per attempt).  The campaign folder may be an fsspec
+URL (``campaign_store``): the run is then made in a local scratch folder and uploaded.
 
 Row columns: ``cell``, ``seed``, ``p.<key>`` (the swept values), ``<estimator>.<figure path>``
 (every number, flag and string of the evaluation of that estimator, e.g.
@@ -33,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from archytas.app.campaign_plan import Task
+from archytas.app.campaign_store import Store
 
 RESULT_FILE = "campaign_result.json"
 RESULT_VERSION = 1
@@ -201,25 +203,20 @@ def figures_row(task: Task, report: dict, run_dir: Path) -> dict[str, Any]:
     return row
 
 
-def is_complete(run_dir: Path, task: Task) -> dict | None:
-    """The stored result when ``run_dir`` holds a finished run of exactly this task."""
+def is_complete(store: Store, task: Task) -> dict | None:
+    """The stored result when the store holds a finished run of exactly this task."""
+    text = store.read_text(f"{task.run_name}/{RESULT_FILE}")
+    if text is None:
+        return None
     try:
-        res = json.loads((run_dir / RESULT_FILE).read_text())
-    except (OSError, ValueError):
+        res = json.loads(text)
+    except ValueError:
         return None
     if (res.get("version") == RESULT_VERSION and res.get("seed") == task.seed
             and res.get("scenario_toml") == task.cell.scenario_toml
-            and (run_dir / "report.json").exists()):
+            and store.exists(f"{task.run_name}/report.json")):
         return res
     return None
-
-
-def _count_attempt(out_dir: Path, task: Task) -> int:
-    d = out_dir / ".attempts"
-    d.mkdir(parents=True, exist_ok=True)
-    with open(d / task.run_name, "a") as fh:
-        fh.write(f"{time.time():.3f} {socket.gethostname()} {os.getpid()}\n")
-    return len((d / task.run_name).read_text().splitlines())
 
 
 def _parent_alive_launcher(ppid: int) -> bool:
@@ -277,16 +274,17 @@ def run_task(task: Task, out_dir: str) -> dict:
     from archytas.app import launcher
     from archytas.app.run_ports import PortLease
 
-    out = Path(out_dir)
-    run_dir = out / task.run_name
-    done = is_complete(run_dir, task)
+    store = Store(out_dir)
+    done = is_complete(store, task)
     if done is not None:  # a retry after the worker died between finishing and reporting
         return done
-    attempts = _count_attempt(out, task)
-    reaped = reap_orphans(out) if sys.platform.startswith("linux") else []
+    attempts = store.add_attempt(task.run_name)
+    reaped = reap_orphans(store.local) if sys.platform.startswith("linux") else []
+    store.remove(task.run_name)  # what a dead attempt left: never mixed into this one
+    run_dir = store.local / task.run_name
     if run_dir.exists():
-        shutil.rmtree(run_dir)  # what a dead attempt left: never mixed into this one
-    cell_path = _write_cell(out, task)
+        shutil.rmtree(run_dir)
+    cell_path = _write_cell(store.local, task)
     t0 = time.monotonic()
     with PortLease(task.index) as ports:
         report = launcher.run(str(cell_path), out_dir=run_dir,
@@ -298,7 +296,7 @@ def run_task(task: Task, out_dir: str) -> dict:
     estimators = sorted((report.get("navigation") or {}).keys())
     row.update({"meta.wall_s": round(wall, 3), "meta.attempts": attempts,
                 "meta.worker": f"{socket.gethostname()}:{os.getpid()}",
-                "meta.run_dir": str(run_dir), "meta.orphans_reaped": len(reaped),
+                "meta.run_dir": store.where(task.run_name), "meta.orphans_reaped": len(reaped),
                 "meta.realtime_factor": report.get("realtime_factor")})
     res = {"version": RESULT_VERSION, "seed": task.seed, "cell": task.cell.index,
            "run_name": task.run_name, "scenario_toml": task.cell.scenario_toml,
@@ -310,6 +308,9 @@ def run_task(task: Task, out_dir: str) -> dict:
     tmp = run_dir / (RESULT_FILE + ".tmp")
     tmp.write_text(json.dumps(res, default=_json_default))
     tmp.replace(run_dir / RESULT_FILE)  # atomic: the folder is complete or it is not
+    if store.remote:
+        store.upload(run_dir, task.run_name, last=RESULT_FILE)
+        shutil.rmtree(run_dir)
     return res
 
 

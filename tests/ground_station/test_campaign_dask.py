@@ -118,7 +118,7 @@ def test_resume_reruns_only_the_incomplete_seed(four_seeds, client):
     assert c["skipped"] == ["run-s1994", "run-s1995", "run-s1997"]
     for name in c["skipped"]:
         assert (out / name / "report.json").stat().st_mtime_ns == mtimes[name]
-        assert len((out / ".attempts" / name).read_text().splitlines()) == 1
+        assert len(list((out / ".attempts" / name).iterdir())) == 1  # a file per attempt
     assert (out / "run-s1996" / "report.json").stat().st_mtime_ns != mtimes["run-s1996"]
     assert c["succeeded"] == 4 and len(campaign_table.read_table(out / "campaign.parquet")) == 4
     # a different campaign into the same folder is refused, nothing submitted
@@ -160,6 +160,30 @@ def test_worker_killed_mid_run_is_retried_and_the_campaign_completes(client, tmp
     res = json.loads((out / "run-s40" / RESULT_FILE).read_text())
     assert res["row"]["meta.attempts"] == 2 and rows[40]["complementary.samples"] > 0
     print(f"MEASURED killed worker {busy[0]} (pid {pids[busy[0]]}); run retried, campaign done")
+
+
+@pytest.mark.integration
+@pytest.mark.bench
+def test_campaign_folder_as_an_fsspec_url(client, tmp_path):
+    """GIVEN --out as a URL (file://, the same code path as s3:// or sftp://), THEN the run is
+    made in the worker's scratch folder and uploaded, result last; the table and report land at
+    the URL; the scratch copy is gone; a second call resumes from the URL."""
+    from archytas.app.campaign_store import Store
+
+    dest = tmp_path / "remote"
+    url = f"file://{dest}"
+    c = campaign.run_campaign("half-doublet", 1, url, overrides={**OVERRIDES, "seed": 60},
+                              sweep=SWEEP, client=client, progress=False)
+    assert c["succeeded"] == 1, c["failures"]
+    for f in ("run-s60/report.json", f"run-s60/{RESULT_FILE}", "run-s60/nav_complementary.csv",
+              "campaign.parquet", "campaign.csv", "campaign.md", "campaign_plan.json"):
+        assert (dest / f).is_file(), f
+    assert not (Store(url).local / "run-s60").exists()
+    assert campaign_table.read_table(dest / "campaign.parquet")[0]["meta.run_dir"] == \
+        f"{url}/run-s60"
+    again = campaign.run_campaign("half-doublet", 1, url, overrides={**OVERRIDES, "seed": 60},
+                                  sweep=SWEEP, client=client, progress=False)
+    assert again["ran"] == [] and again["skipped"] == ["run-s60"]
 
 
 WIRE_ALERT_S = 1.0  # docs/faults.md section 4: time to alert for the loss of a wire

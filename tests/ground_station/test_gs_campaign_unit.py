@@ -4,6 +4,7 @@ seeds, isolation of a failed run, pooled statistics, Monte Carlo NEES against ch
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -15,13 +16,18 @@ from ground_station.evaluate import evaluate_run
 
 def _fake_launcher(make_run, sigma_scale, calls):
     def run(scenario, out_dir=None, overrides=None, **kw):
+        kw = {**kw, "_t0": time.monotonic()}
         calls.append((scenario, overrides["seed"], kw))
-        if overrides["seed"] == 1994 + 3:
-            raise RuntimeError("node gps_receiver died")
-        r = make_run(out_dir.parent, run_name=out_dir.name, seed=overrides["seed"],
-                     bias_enu_m=(0.0, 0.0, 0.0), nav_rate_hz=10.0, sigma_scale=sigma_scale,
-                     duration_s=30.0)
-        return {"navigation": evaluate_run(r.run_dir)["estimators"], "seed": overrides["seed"]}
+        try:
+            if overrides["seed"] == 1994 + 3:
+                raise RuntimeError("node gps_receiver died")
+            r = make_run(out_dir.parent, run_name=out_dir.name, seed=overrides["seed"],
+                         bias_enu_m=(0.0, 0.0, 0.0), nav_rate_hz=10.0, sigma_scale=sigma_scale,
+                         duration_s=30.0)
+            return {"navigation": evaluate_run(r.run_dir)["estimators"],
+                    "seed": overrides["seed"]}
+        finally:
+            kw["_t1"] = time.monotonic()
 
     return run
 
@@ -35,8 +41,16 @@ def test_campaign_aggregates_and_survives_a_failed_run(tmp_path, monkeypatch, ma
                               progress=False, retries=0, processes=False)
     assert sorted(s for _, s, _ in calls) == list(range(1994, 2000))  # scenario seed + i
     assert all(kw["dashboard_port"] == 0 and kw["progress"] is False for _, _, kw in calls)
-    ports = [kw["zenoh_port"] for _, _, kw in calls] + [kw["mavlink_port"] for _, _, kw in calls]
-    assert len(set(ports)) == len(ports)  # every run isolated
+    # every run isolated: runs that overlap in time share no port (a port leased by a finished
+    # run may be leased again)
+    def ports(kw):
+        return {kw["zenoh_port"], kw["mavlink_port"], int(kw["can_channel"].rsplit(":", 1)[1])}
+
+    assert all(len(ports(kw)) == 3 for _, _, kw in calls)
+    overlapping = [(a, b) for i, (_, _, a) in enumerate(calls) for (_, _, b) in calls[i + 1:]
+                   if a["_t0"] < b["_t1"] and b["_t0"] < a["_t1"]]
+    assert overlapping  # two workers: some runs did run at once
+    assert all(not ports(a) & ports(b) for a, b in overlapping)
     assert c["succeeded"] == 5 and c["failed"] == 1
     assert c["failures"][0]["seed"] == 1997 and "gps_receiver" in c["failures"][0]["error"]
     a = c["estimators"]["synth"]
