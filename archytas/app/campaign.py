@@ -256,7 +256,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("scenario")
     p.add_argument("--runs", type=int, default=None,
                    help="seeds per cell (base, base+1, ...); or seeds = N in the sweep file")
-    p.add_argument("--out", type=Path, default=None,
+    p.add_argument("--out", default=None,
                    help="campaign folder (default runs/campaign-<scenario>-<time>); an existing "
                         "one is resumed")
     p.add_argument("--workers", "--jobs", type=int, default=None, dest="workers",

@@ -32,12 +32,11 @@ class Store:
             try:
                 import fsspec
             except ImportError:  # pragma: no cover - fsspec comes with dask
-                raise ValueError(f"--out {out}: a URL needs fsspec (pip install fsspec)") \
-                    from None
+                raise ValueError("a URL needs fsspec (pip install fsspec)") from None
             try:
                 self.fs, self.root = fsspec.core.url_to_fs(self.url)
             except (ValueError, ImportError) as exc:
-                raise ValueError(f"--out {out}: {exc}") from None
+                raise ValueError(str(exc)) from None
             digest = hashlib.sha256(self.url.encode()).hexdigest()[:12]
             self.local = Path(tempfile.gettempdir()) / f"archytas-campaign-{digest}"
         else:

@@ -94,6 +94,14 @@ def test_cli_refuses_a_bad_sweep_with_exit_2(capsys):
     assert "nav.estimatr" in capsys.readouterr().err
 
 
+def test_cli_refuses_an_unknown_url_scheme_before_anything_runs(monkeypatch, capsys):
+    from archytas.app import cli
+
+    monkeypatch.setattr(campaign, "open_client", lambda *a, **k: pytest.fail("cluster started"))
+    assert cli.main(["campaign", "half-doublet", "--runs", "1", "--out", "nosuch://x/y"]) == 2
+    assert "--out nosuch://x/y: Protocol not known: nosuch" in capsys.readouterr().err
+
+
 def test_values_parse_as_toml():
     assert campaign_plan.parse_values("0.1,0.5", "k") == [0.1, 0.5]
     assert campaign_plan.parse_values('"a",[1, 2]', "k") == ["a", [1, 2]]
