@@ -4,6 +4,7 @@ seeds, isolation of a failed run, pooled statistics, Monte Carlo NEES against ch
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -15,13 +16,18 @@ from ground_station.evaluate import evaluate_run
 
 def _fake_launcher(make_run, sigma_scale, calls):
     def run(scenario, out_dir=None, overrides=None, **kw):
+        kw = {**kw, "_t0": time.monotonic()}
         calls.append((scenario, overrides["seed"], kw))
-        if overrides["seed"] == 1994 + 3:
-            raise RuntimeError("node gps_receiver died")
-        r = make_run(out_dir.parent, run_name=out_dir.name, seed=overrides["seed"],
-                     bias_enu_m=(0.0, 0.0, 0.0), nav_rate_hz=10.0, sigma_scale=sigma_scale,
-                     duration_s=30.0)
-        return {"navigation": evaluate_run(r.run_dir)["estimators"], "seed": overrides["seed"]}
+        try:
+            if overrides["seed"] == 1994 + 3:
+                raise RuntimeError("node gps_receiver died")
+            r = make_run(out_dir.parent, run_name=out_dir.name, seed=overrides["seed"],
+                         bias_enu_m=(0.0, 0.0, 0.0), nav_rate_hz=10.0, sigma_scale=sigma_scale,
+                         duration_s=30.0)
+            return {"navigation": evaluate_run(r.run_dir)["estimators"],
+                    "seed": overrides["seed"]}
+        finally:
+            kw["_t1"] = time.monotonic()
 
     return run
 
@@ -30,12 +36,21 @@ def test_campaign_aggregates_and_survives_a_failed_run(tmp_path, monkeypatch, ma
     calls = []
     monkeypatch.setattr(launcher, "run", _fake_launcher(make_run_at, 1.0, calls))
     out = tmp_path / "camp"
+    # threads in this process (processes=False), so the replaced launcher is the one called
     c = campaign.run_campaign("half-doublet", 6, out, jobs=2, overrides={"duration_s": 20},
-                              progress=False)
+                              progress=False, retries=0, processes=False)
     assert sorted(s for _, s, _ in calls) == list(range(1994, 2000))  # scenario seed + i
     assert all(kw["dashboard_port"] == 0 and kw["progress"] is False for _, _, kw in calls)
-    ports = [kw["zenoh_port"] for _, _, kw in calls] + [kw["mavlink_port"] for _, _, kw in calls]
-    assert len(set(ports)) == len(ports)  # every run isolated
+    # every run isolated: runs that overlap in time share no port (a port leased by a finished
+    # run may be leased again)
+    def ports(kw):
+        return {kw["zenoh_port"], kw["mavlink_port"], int(kw["can_channel"].rsplit(":", 1)[1])}
+
+    assert all(len(ports(kw)) == 3 for _, _, kw in calls)
+    overlapping = [(a, b) for i, (_, _, a) in enumerate(calls) for (_, _, b) in calls[i + 1:]
+                   if a["_t0"] < b["_t1"] and b["_t0"] < a["_t1"]]
+    assert overlapping  # two workers: some runs did run at once
+    assert all(not ports(a) & ports(b) for a, b in overlapping)
     assert c["succeeded"] == 5 and c["failed"] == 1
     assert c["failures"][0]["seed"] == 1997 and "gps_receiver" in c["failures"][0]["error"]
     a = c["estimators"]["synth"]
@@ -53,7 +68,8 @@ def test_campaign_aggregates_and_survives_a_failed_run(tmp_path, monkeypatch, ma
 
 def test_campaign_nees_detects_overconfidence(tmp_path, monkeypatch, make_run_at):
     monkeypatch.setattr(launcher, "run", _fake_launcher(make_run_at, 0.5, []))
-    c = campaign.run_campaign("half-doublet", 3, tmp_path / "camp", jobs=1, progress=False)
+    c = campaign.run_campaign("half-doublet", 3, tmp_path / "camp", jobs=1, progress=False,
+                              processes=False)
     n = c["estimators"]["synth"]["nees"]
     assert n["mean"] == pytest.approx(12.0, rel=0.1)  # sigma halved -> NEES x 4
     # 3 * mean / 4 ~ chi2(9): the share of times above the upper bound is P(chi2(9) > 3 hi / 4)
