@@ -222,6 +222,10 @@ class LiveState:
 
     def _m_global_position_int(self, m, now_s):
         lat, lon, alt_msl = m.lat / 1e7, m.lon / 1e7, m.alt / 1e3
+        if not -90.0 <= lat <= 90.0:
+            raise Rejected("lat", m.lat)
+        if not -180.0 <= lon <= 180.0:
+            raise Rejected("lon", m.lon)
         alt = alt_msl + self._undulation_m(lat, lon)  # ellipsoid height
         p = {"lat_deg": lat, "lon_deg": lon, "alt_m": alt, "alt_msl_m": alt_msl,
              "relative_alt_m": m.relative_alt / 1e3,
