@@ -41,6 +41,18 @@ def router():
     proc.wait(5)
 
 
+def _start_node(router: str, scenario: str, run: Path, channel: str,
+                mode: str) -> subprocess.Popen:
+    """``python -m nav_computer`` (EKF) on the router and a loopback CAN channel."""
+    env = dict(os.environ, ARCHYTAS_SCENARIO=scenario, ARCHYTAS_RUN_DIR=str(run),
+               ARCHYTAS_ZENOH=router, CAN_CHANNEL=channel, CAN_INTERFACE="archytas_loopback",
+               ARCHYTAS_MAVLINK_PORT=str(free_port(socket.SOCK_DGRAM)), ARCHYTAS_MODE=mode,
+               PYTHONPATH=REPO)
+    return subprocess.Popen([sys.executable, "-m", "nav_computer", "--estimator", "ekf"],
+                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+
+
 def test_live_node_runs_in_lockstep_and_matches_replay(router, tmp_path):
     sc = scenario()
     sim = WireSim(sc)
@@ -52,13 +64,7 @@ def test_live_node_runs_in_lockstep_and_matches_replay(router, tmp_path):
     sc_file = tmp_path / "half-doublet.toml"
     sc_file.write_text((Path(REPO) / "scenarios" / "half-doublet.toml").read_text().replace(
         "[gnss]\n", "[gnss]\ncorrection_latency_s = 0.0\n", 1))
-    env = dict(os.environ, ARCHYTAS_SCENARIO=str(sc_file), ARCHYTAS_RUN_DIR=str(run),
-               ARCHYTAS_ZENOH=router, CAN_CHANNEL=channel, CAN_INTERFACE="archytas_loopback",
-               ARCHYTAS_MAVLINK_PORT=str(free_port(socket.SOCK_DGRAM)), ARCHYTAS_MODE="fast",
-               PYTHONPATH=REPO)
-    node = subprocess.Popen([sys.executable, "-m", "nav_computer", "--estimator", "ekf"],
-                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    node = _start_node(router, str(sc_file), run, channel, "fast")
     session = open_client(router)
     bus = open_can_bus(channel=channel)
     try:
@@ -127,13 +133,7 @@ def test_sigterm_writes_the_report_and_keeps_the_csv(router, tmp_path):
     ev = sim.wires(3.0)
     channel = f"239.74.67.1:{free_port(socket.SOCK_DGRAM)}"
     run = tmp_path / "live"
-    env = dict(os.environ, ARCHYTAS_SCENARIO="half-doublet", ARCHYTAS_RUN_DIR=str(run),
-               ARCHYTAS_ZENOH=router, CAN_CHANNEL=channel, CAN_INTERFACE="archytas_loopback",
-               ARCHYTAS_MAVLINK_PORT=str(free_port(socket.SOCK_DGRAM)), ARCHYTAS_MODE="realtime",
-               PYTHONPATH=REPO)
-    node = subprocess.Popen([sys.executable, "-m", "nav_computer", "--estimator", "ekf"],
-                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    node = _start_node(router, "half-doublet", run, channel, "realtime")
     session = open_client(router)
     bus = open_can_bus(channel=channel)
     try:
