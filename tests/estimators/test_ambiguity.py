@@ -67,10 +67,10 @@ def _brute_force(
         # minimiser of the parabola in z_k: mu = a_k + Lam_k,o (a_o - z_o) / Lam_kk
         mu = a[k] + (a[others] - pre) @ Lam[k, others] / Lam[k, k]
         zk = np.floor(mu)[:, None].astype(np.int64) + offsets[None, :]
-        full = np.zeros((pre.shape[0], offsets.size, n), dtype=np.int64)
-        full[:, :, others] = pre[:, None, :]
-        full[:, :, k] = zk
-        full = full.reshape(-1, n)
+        cube = np.zeros((pre.shape[0], offsets.size, n), dtype=np.int64)
+        cube[:, :, others] = pre[:, None, :]
+        cube[:, :, k] = zk
+        full = cube.reshape(-1, n)
         norms = np.sum(((a - full) @ W) ** 2, axis=1)
         cat_z = np.concatenate([best_z, full])
         cat_n = np.concatenate([best_n, norms])
