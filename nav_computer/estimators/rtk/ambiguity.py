@@ -137,49 +137,62 @@ def _ltdl(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _reduce(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The LAMBDA Z-transformation in the order of MLAMBDA's reduction (Chang, Yang & Zhou 2005,
     sec. 3).  Returns (Z, L, D, Zinv) with Z^T Q Z = L^T diag(D) L; Zinv = Z^-1 is kept exactly
-    in integers alongside Z (each step is an elementary integer matrix with a known inverse)."""
-    L, D = _ltdl(Q)
-    n = D.size
-    Z = np.eye(n, dtype=np.int64)
-    Zi = np.eye(n, dtype=np.int64)
+    in integers alongside Z (each step is an elementary integer matrix with a known inverse).
 
-    def gauss(i: int, j: int) -> None:
-        # integer Gauss transformation Z_ij = I - mu e_i e_j^T, mu = nint(l_ij)
-        # (de Jonge & Tiberius 1996 eqs. 3.23-3.24; algorithm ZTRAN)
-        mu = math.floor(L[i, j] + 0.5)
-        if mu != 0:
-            L[i:, j] -= mu * L[i:, i]
-            Z[:, j] -= mu * Z[:, i]
-            Zi[i, :] += mu * Zi[j, :]  # (I - mu e_i e_j^T)^-1 = I + mu e_i e_j^T
+    Works on Python lists (n <= ~30: per-element numpy calls would cost more than the
+    arithmetic), column-major: Lc[j][r] = L[r, j], Zc[j] = column j of Z, Zi[i] = row i of Z^-1.
+    """
+    L0, D0 = _ltdl(Q)
+    n = D0.size
+    Lc: list[list[float]] = L0.T.tolist()
+    D: list[float] = D0.tolist()
+    Zc: list[list[int]] = [[int(r == c) for r in range(n)] for c in range(n)]
+    Zi: list[list[int]] = [[int(r == c) for c in range(n)] for r in range(n)]
 
     k = n - 2
     k1 = n - 2
     while k >= 0:
         if k <= k1:
+            ck = Lc[k]
             for i in range(k + 1, n):
-                gauss(i, k)
+                # integer Gauss transformation Z_ik = I - mu e_i e_k^T, mu = nint(l_ik)
+                # (de Jonge & Tiberius 1996 eqs. 3.23-3.24, algorithm ZTRAN): column k of L
+                # and Z minus mu times column i
+                mu = math.floor(ck[i] + 0.5)
+                if mu != 0:
+                    ci = Lc[i]
+                    for r in range(i, n):
+                        ck[r] -= mu * ci[r]
+                    Zc[k] = [x - mu * y for x, y in zip(Zc[k], Zc[i], strict=True)]
+                    # (I - mu e_i e_k^T)^-1 = I + mu e_i e_k^T: row i of Z^-1 += mu row k
+                    Zi[i] = [x + mu * y for x, y in zip(Zi[i], Zi[k], strict=True)]
+        lk = Lc[k][k + 1]  # l_{k+1,k}
         # d'_{k+1} after swapping k and k+1 (de Jonge & Tiberius 1996 eq. 3.32)
-        delta = D[k] + L[k + 1, k] ** 2 * D[k + 1]
+        delta = D[k] + lk * lk * D[k + 1]
         if delta + _SWAP_EPS_CYC2 < D[k + 1]:  # swap condition eq. 3.36
             eta = D[k] / delta
-            lam = D[k + 1] * L[k + 1, k] / delta  # l'_{k+1,k}, eq. 3.34
+            lam = D[k + 1] * lk / delta  # l'_{k+1,k}, eq. 3.34
             D[k] = eta * D[k + 1]  # d'_k = d_k d_{k+1} / d'_{k+1}, eq. 3.33
             D[k + 1] = delta
             # rows k, k+1 of the columns left of k, eq. 3.35
-            r0 = L[k, :k].copy()
-            r1 = L[k + 1, :k].copy()
-            L[k, :k] = -L[k + 1, k] * r0 + r1
-            L[k + 1, :k] = eta * r0 + lam * r1
-            L[k + 1, k] = lam
-            # the columns below, eq. 3.28
-            L[k + 2 :, [k, k + 1]] = L[k + 2 :, [k + 1, k]]
-            Z[:, [k, k + 1]] = Z[:, [k + 1, k]]
-            Zi[[k, k + 1], :] = Zi[[k + 1, k], :]
+            for c in range(k):
+                col = Lc[c]
+                a0, a1 = col[k], col[k + 1]
+                col[k] = -lk * a0 + a1
+                col[k + 1] = eta * a0 + lam * a1
+            Lc[k][k + 1] = lam
+            # the columns below the 2x2 block trade places, eq. 3.28
+            ck, ck1 = Lc[k], Lc[k + 1]
+            ck[k + 2 :], ck1[k + 2 :] = ck1[k + 2 :], ck[k + 2 :]
+            Zc[k], Zc[k + 1] = Zc[k + 1], Zc[k]
+            Zi[k], Zi[k + 1] = Zi[k + 1], Zi[k]
             k1 = k
             k = n - 2
         else:
             k -= 1
-    return Z, L, D, Zi
+    L = np.array(Lc, dtype=float).T.copy()
+    return (np.array(Zc, dtype=np.int64).T.copy(), L, np.array(D, dtype=float),
+            np.array(Zi, dtype=np.int64))
 
 
 def decorrelate(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
