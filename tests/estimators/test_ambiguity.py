@@ -276,7 +276,7 @@ def test_decorrelation_invariants_on_random_problems():
 
 def test_bootstrap_success_rate_closed_form():
     # GIVEN one ambiguity of sigma = 0.1 cycle, and three independent ones
-    # THEN P = 2 Phi(1 / (2 sigma)) - 1 (Teunissen 1998 eq. 16) with Phi from scipy, to 1e-14
+    # THEN P = 2 Phi(1 / (2 sigma)) - 1 (Teunissen 1998) with Phi from scipy, to 1e-14
     assert bootstrap_success_rate(np.array([0.01])) == pytest.approx(
         2.0 * stats.norm.cdf(5.0) - 1.0, abs=1e-14)
     d = np.array([0.04, 0.09, 0.25])
@@ -300,9 +300,9 @@ def _bootstrap_mc(zhat: np.ndarray, Qz: np.ndarray) -> np.ndarray:
     return out
 
 
-@pytest.mark.parametrize("scale", [0.02, 0.05, 0.1], ids=["P~0.98", "P~0.8", "P~0.5"])
+@pytest.mark.parametrize("scale", [0.02, 0.06, 0.15], ids=["P~0.997", "P~0.89", "P~0.55"])
 def test_bootstrap_success_rate_matches_monte_carlo(scale):
-    # GIVEN a correlated n = 4 covariance (scaled to success rates ~0.5 .. 0.98) and 20000
+    # GIVEN a correlated n = 4 covariance (scaled to success rates ~0.55 .. 0.997) and 20000
     # seeded float draws around the integer truth 0, in the decorrelated space z = Z^T a
     rng = np.random.default_rng(42)
     B = rng.normal(size=(4, 4))
@@ -321,7 +321,7 @@ def test_bootstrap_success_rate_matches_monte_carlo(scale):
 
 
 def test_bootstrap_success_rate_bounds_ils_success_rate_from_below():
-    # GIVEN a correlated n = 3 covariance with bootstrap success rate ~0.8, and 1500 seeded
+    # GIVEN a correlated n = 3 covariance with bootstrap success rate ~0.76, and 1500 seeded
     # float draws around the integer truth (3, -2, 7)
     rng = np.random.default_rng(8)
     B = rng.normal(size=(3, 3))

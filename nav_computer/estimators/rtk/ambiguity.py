@@ -10,16 +10,16 @@ in two steps (Teunissen 1995, J. Geodesy 70:65-82; de Jonge & Tiberius 1996, LGR
 1. ``decorrelate``: Q = L^T diag(D) L (L unit lower triangular), then integer Gauss
    transformations and permutations give a unimodular integer Z with Z^T Q Z = L'^T diag(D') L'
    and the conditional variances D' flattened (de Jonge & Tiberius 1996 sec. 3.5-3.7; the
-   reduction order of Chang, Yang & Zhou 2005, J. Geodesy 79:552-565, "MLAMBDA", sec. 3).
+   reduction order of Chang, Yang & Zhou 2005, J. Geodesy 79:552-565, "MLAMBDA").
 2. ``search``: depth-first enumeration of the ellipsoid in the decorrelated space with the
-   Schnorr-Euchner zig-zag order and a shrinking radius (Chang, Yang & Zhou 2005 sec. 4).
+   Schnorr-Euchner zig-zag order and a shrinking radius (MLAMBDA's search).
 
 ``ils`` puts both together and returns the best ``ncands`` integer vectors in the original space.
 ``resolve`` validates the best one with the ratio test (second-best / best squared norm, the
 RTKLIB convention) and the bootstrapped success rate (Teunissen 1998, J. Geodesy 72:606-612), and
 falls back to partial ambiguity resolution (fix a subset) when the full set fails.
-``fixed_solution`` conditions a filter state on the fixed integers (Teunissen 1995 eq. 3;
-RTKLIB's resamb_LAMBDA).
+``fixed_solution`` conditions a filter state on the fixed integers (de Jonge & Tiberius 1996
+eq. 2.7; RTKLIB's resamb_LAMBDA).
 
 Written from the papers; RTKLIB's lambda.c, the TU Delft LAMBDA Matlab and the MLAMBDA paper's
 pseudo-code were read to compare conventions, none of their code is copied.  Pure numpy (and
@@ -135,8 +135,8 @@ def _ltdl(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _reduce(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The LAMBDA Z-transformation in the order of MLAMBDA's reduction (Chang, Yang & Zhou 2005,
-    sec. 3).  Returns (Z, L, D, Zinv) with Z^T Q Z = L^T diag(D) L; Zinv = Z^-1 is kept exactly
+    """The LAMBDA Z-transformation in the order of MLAMBDA's reduction (Chang, Yang & Zhou
+    2005).  Returns (Z, L, D, Zinv) with Z^T Q Z = L^T diag(D) L; Zinv = Z^-1 is kept exactly
     in integers alongside Z (each step is an elementary integer matrix with a known inverse).
 
     Works on Python lists (n <= ~30: per-element numpy calls would cost more than the
@@ -210,7 +210,7 @@ def decorrelate(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _search(zs: np.ndarray, L: np.ndarray, D: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """MLAMBDA search (Chang, Yang & Zhou 2005 sec. 4, after Schnorr & Euchner 1994): the m
+    """MLAMBDA search (Chang, Yang & Zhou 2005, after Schnorr & Euchner 1994): the m
     integer vectors z minimising sum_i (zc_i - z_i)^2 / d_i, zc_i = zs_i - sum_{j>i} l_ji
     (zc_j - z_j) the conditional centre, i.e. (zs - z)^T (L^T diag(D) L)^-1 (zs - z)."""
     n = zs.size
@@ -292,7 +292,8 @@ def ils(a_float: np.ndarray, Q: np.ndarray, ncands: int = 2) -> tuple[np.ndarray
     a = _check_vector(a_float, "a_float")
     Qs = _check_cov(Q, a.size)
     m = _check_ncands(ncands)
-    # shift by an integer vector so the search works on fractions (LGR 12 sec. 4.6)
+    # shift by an integer vector so the search works on fractions (an integer translation
+    # changes no norm; de Jonge's LAMBDA4 routine does the same)
     shift = np.floor(a + 0.5)
     Z, L, D, Zi = _reduce(Qs)
     zhat = Z.T.astype(float) @ (a - shift)  # z = Z^T a
@@ -307,11 +308,14 @@ def ils(a_float: np.ndarray, Q: np.ndarray, ncands: int = 2) -> tuple[np.ndarray
 
 def bootstrap_success_rate(D: np.ndarray) -> float:
     """Success rate of integer bootstrapping with conditional variances ``D`` [cycles^2]
-    (Teunissen 1998, J. Geodesy 72:606-612, eq. 16):
+    (Teunissen 1998, "Success probability of integer GPS ambiguity rounding and bootstrapping",
+    J. Geodesy 72:606-612):
 
         P = prod_i (2 Phi(1 / (2 sqrt(d_i))) - 1) = prod_i erf(1 / (2 sqrt(2 d_i)))
 
-    With the decorrelated D it is a sharp lower bound of the ILS success rate (Teunissen 1999).
+    With the decorrelated D it is a lower bound of the ILS success rate (ILS is optimal:
+    Teunissen 1999, "An optimality property of the integer least-squares estimator", J. Geodesy
+    73:587-593).
     """
     d = _check_vector(D, "D")
     if np.any(d <= 0.0):
@@ -396,8 +400,8 @@ def resolve(
     Drop order: ``order``, if given, lists input indices in the order they are to be dropped
     (e.g. ascending elevation; indices not listed are never dropped).  Otherwise the ambiguity
     with the largest variance conditioned on the others still in the set, 1 / (Q_S^-1)_ii, goes
-    first: dropping i divides det(Q_S) by exactly that variance, so it is the drop that shrinks
-    the remaining search space (its volume, Teunissen's ADOP = det^(1/2n)) the most.
+    first: det(Q_S without i) = det(Q_S) / sigma^2_{i|rest} (a Schur complement), so it is the
+    single drop that leaves the smallest determinant, i.e. ADOP (Teunissen's det^(1/2n)).
     """
     a = _check_vector(a_float, "a_float")
     Qs = _check_cov(Q, a.size)
@@ -454,7 +458,8 @@ def resolve(
 def fixed_solution(
     x_float: np.ndarray, P: np.ndarray, idx_amb: Sequence[int] | np.ndarray, fix: FixResult
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The state conditioned on the fixed integers (Teunissen 1995 eq. 3; RTKLIB resamb_LAMBDA):
+    """The state conditioned on the fixed integers (de Jonge & Tiberius 1996 eq. 2.7; RTKLIB's
+    resamb_LAMBDA):
 
         x_check = x - P_xa P_aa^-1 (a - a_check),   P_check = P - P_xa P_aa^-1 P_ax
 
