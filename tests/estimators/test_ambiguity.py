@@ -496,8 +496,9 @@ _A_OK = np.array([0.1, 1.2, -0.3])
     (np.zeros(0), np.zeros((0, 0)), "empty"),
     (np.ones((3, 1)), _Q_OK, "1-D"),
     (np.array([1e17, 0.0, 0.0]), _Q_OK, "2\\^52"),
+    (_A_OK, np.diag([1.0, 1.0, 1e-14]), "numerically singular"),
 ], ids=["asymmetric", "indefinite", "zero", "nan_a", "nan_Q", "shape", "Q_1d", "n0", "a_2d",
-        "huge"])
+        "huge", "cond_1e14"])
 def test_bad_input_raises_value_error(a, Q, match):
     # GIVEN a malformed problem THEN ils and resolve raise ValueError naming the problem
     with pytest.raises(ValueError, match=match):

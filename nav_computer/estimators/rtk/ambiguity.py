@@ -51,6 +51,11 @@ _SYMMETRY_RTOL = 1e-9
 _SWAP_EPS_CYC2 = 1e-6
 # Floats above this [cycles] have no fractional part left in float64.
 _MAX_ABS_CYC = 2.0**52
+# Largest accepted condition number of Q: float64 carries ~16 digits, so the smallest conditional
+# variance of the LtDL keeps ~4 of them at 1e12; beyond ~1e13 the decorrelated D is round-off
+# (measured: D left unflattened, the search then takes seconds).  DD float covariances of the
+# bench (1-epoch L1 code + phase) stay below ~2e5.
+_MAX_COND = 1e12
 
 
 # ---------------------------------------------------------------- input checks
@@ -89,6 +94,15 @@ def _check_cov(Q: np.ndarray, n: int | None, name: str = "Q") -> np.ndarray:
         np.linalg.cholesky(m)
     except np.linalg.LinAlgError:
         raise ValueError(f"{name} is not positive definite") from None
+    return m
+
+
+def _check_amb_cov(Q: np.ndarray, n: int | None) -> np.ndarray:
+    """``_check_cov`` and a condition number below ``_MAX_COND`` (an ambiguity covariance)."""
+    m = _check_cov(Q, n)
+    cond = float(np.linalg.cond(m))
+    if not cond <= _MAX_COND:
+        raise ValueError(f"Q is numerically singular (condition number {cond:.3g} > {_MAX_COND:g})")
     return m
 
 
@@ -202,7 +216,7 @@ def decorrelate(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     D > 0 the conditional variances [cycles^2], with Z^T Q Z = L^T diag(D) L.  The decorrelated
     ambiguities are z = Z^T a.
     """
-    Z, L, D, _ = _reduce(_check_cov(Q, None))
+    Z, L, D, _ = _reduce(_check_amb_cov(Q, None))
     return Z, L, D
 
 
@@ -290,7 +304,7 @@ def ils(a_float: np.ndarray, Q: np.ndarray, ncands: int = 2) -> tuple[np.ndarray
     in the metric of ``Q`` [cycles^2], as (candidates (ncands, n) int64, squared norms
     (a - a_check)^T Q^-1 (a - a_check) ascending)."""
     a = _check_vector(a_float, "a_float")
-    Qs = _check_cov(Q, a.size)
+    Qs = _check_amb_cov(Q, a.size)
     m = _check_ncands(ncands)
     # shift by an integer vector so the search works on fractions (an integer translation
     # changes no norm; de Jonge's LAMBDA4 routine does the same)
@@ -404,7 +418,7 @@ def resolve(
     single drop that leaves the smallest determinant, i.e. ADOP (Teunissen's det^(1/2n)).
     """
     a = _check_vector(a_float, "a_float")
-    Qs = _check_cov(Q, a.size)
+    Qs = _check_amb_cov(Q, a.size)
     n = a.size
     if not ratio_threshold >= 1.0:
         raise ValueError(f"ratio_threshold must be >= 1, got {ratio_threshold}")
