@@ -341,9 +341,10 @@ def bootstrap_success_rate(D: np.ndarray) -> float:
 class FixResult:
     """The outcome of ``resolve``.
 
-    ``index``: the fixed ambiguities, as indices into the input vector (ascending); ``values``
-    their integers [cycles]; ``ratio`` second-best / best squared norm and ``success_rate`` the
-    bootstrapped success rate of the fixed set (of the full set when nothing was fixed);
+    ``index``: the fixed ambiguities, as indices into the input vector (ascending, int64);
+    ``values`` their integers [cycles] (int64); ``ratio`` second-best / best squared norm and
+    ``success_rate`` the bootstrapped success rate of the fixed set (of the full set when nothing
+    was fixed);
     ``n_float`` the ambiguities left float; ``reason`` why nothing was fixed ("" when fixed).
     """
 
@@ -479,7 +480,7 @@ def fixed_solution(
 
     ``x_float`` / ``P`` the filter's state and covariance, ``idx_amb`` the state indices of the
     ambiguity vector that was passed to ``resolve`` (so ``idx_amb[fix.index]`` are the fixed
-    states).  Returns copies; unchanged when ``fix.fixed`` is False.
+    states).  Returns new arrays (P symmetrised); x and P unchanged when ``fix.fixed`` is False.
     """
     x = np.asarray(x_float, dtype=float)
     if x.ndim != 1 or x.size == 0 or not np.all(np.isfinite(x)):
@@ -499,7 +500,7 @@ def fixed_solution(
     Paa = Pm[np.ix_(sel, sel)]
     Pxa = Pm[:, sel]
     c = np.linalg.cholesky(Paa)
-    # K = P_xa P_aa^-1 via the Cholesky factor of P_aa (two triangular solves)
+    # K = P_xa P_aa^-1 through the Cholesky factor C of P_aa = C C^T (P_aa^-1 = C^-T C^-1)
     K = np.linalg.solve(c.T, np.linalg.solve(c, Pxa.T)).T
     innov = x[sel] - np.asarray(fix.values, dtype=float)
     xf = x - K @ innov
