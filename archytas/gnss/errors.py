@@ -147,6 +147,24 @@ STREAM_IONO_GRAD = 9
 STREAM_TROPO_N = 10
 ROLE_IDS = {"rover": 101, "reference": 202}
 
+# Grid step of the slow common processes (tau >= SLOW_TAU_MIN_S: atmosphere, orbits, satellite
+# clocks).  A first-order Gauss-Markov process steps by sigma sqrt(2 h / tau) at every grid
+# point; on a 1 s grid a 45 % ionosphere scale (tau 1 h) of a 5 m delay moves 5 cm every second
+# at random, twenty times the real rate: the quiet ionosphere's rate of TEC stays below about
+# 0.5 TECU/min (1.4 mm/s at L1; Pi et al. 1997, GRL 24(18), "ROTI"), tropospheric delay
+# changes by millimetres per minute.  On a 60 s grid, linearly interpolated, the same processes
+# keep their variance and correlation time and change by a few mm/s, smoothly (what carrier
+# phase sees over a second of correction latency).
+SLOW_TAU_MIN_S = 600.0
+SLOW_GRID_S = 60.0
+
+
+def grid_step_s(tau_s: float) -> float:
+    """The grid step of a common process of correlation time ``tau_s`` (0 = white: 0.1 s)."""
+    if tau_s <= 0:
+        return 0.1
+    return SLOW_GRID_S if tau_s >= SLOW_TAU_MIN_S else 1.0
+
 
 class CommonErrors:
     """The errors every receiver of the scenario shares (same seed -> same realisation)."""
@@ -156,28 +174,31 @@ class CommonErrors:
         a = anchor_gps_s
         self.profile = p
         self.sa = GaussMarkov(CounterNormals(seed, STREAM_SA), p.sa_sigma_m, p.sa_tau_s, a)
-        eph_h = 1.0 if p.eph_tau_s > 0 else 0.1
+        eph_h = grid_step_s(p.eph_tau_s)
         self.eph = [
             GaussMarkov(CounterNormals(seed, STREAM_EPH_R), p.eph_radial_sigma_m, p.eph_tau_s, a, eph_h),
             GaussMarkov(CounterNormals(seed, STREAM_EPH_A), p.eph_along_sigma_m, p.eph_tau_s, a, eph_h),
             GaussMarkov(CounterNormals(seed, STREAM_EPH_C), p.eph_cross_sigma_m, p.eph_tau_s, a, eph_h),
         ]
-        iono_h = 1.0 if p.iono_random_tau_s > 0 else 0.1
-        tropo_h = 1.0 if p.tropo_random_tau_s > 0 else 0.1
+        iono_h = grid_step_s(p.iono_random_tau_s)
+        tropo_h = grid_step_s(p.tropo_random_tau_s)
         self.iono = GaussMarkov(CounterNormals(seed, STREAM_IONO), p.iono_random_frac,
                                 p.iono_random_tau_s, a, iono_h)
         self.tropo = GaussMarkov(CounterNormals(seed, STREAM_TROPO), p.tropo_random_frac,
                                  p.tropo_random_tau_s, a, tropo_h)
         self.satclk = GaussMarkov(CounterNormals(seed, STREAM_SATCLK), p.satclk_sigma_m,
-                                  p.satclk_tau_s, a)
+                                  p.satclk_tau_s, a, grid_step_s(p.satclk_tau_s))
         # modern-profile processes (absent, hence never drawn, in the thesis profile)
         self.iono_shape = (GaussMarkov(CounterNormals(seed, STREAM_IONO_SHAPE), p.iono_shape_frac,
-                                       p.iono_shape_tau_s, a) if p.iono_shape_frac > 0 else None)
+                                       p.iono_shape_tau_s, a, grid_step_s(p.iono_shape_tau_s))
+                           if p.iono_shape_frac > 0 else None)
         self.iono_grad = (GaussMarkov(CounterNormals(seed, STREAM_IONO_GRAD),
-                                      p.iono_gradient_sigma_m_per_m, p.iono_gradient_tau_s, a)
+                                      p.iono_gradient_sigma_m_per_m, p.iono_gradient_tau_s, a,
+                                      grid_step_s(p.iono_gradient_tau_s))
                           if p.iono_gradient_sigma_m_per_m > 0 else None)
         self.tropo_n = (GaussMarkov(CounterNormals(seed, STREAM_TROPO_N), p.tropo_refractivity_sigma,
-                                    p.tropo_refractivity_tau_s, a)
+                                    p.tropo_refractivity_tau_s, a,
+                                    grid_step_s(p.tropo_refractivity_tau_s))
                         if p.tropo_refractivity_sigma > 0 else None)
 
     def sa_m(self, prn: np.ndarray, t: float, on: bool | None = None) -> np.ndarray:
