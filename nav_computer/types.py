@@ -47,6 +47,14 @@ class SatObservation:
     # the part of sigma_m that is correlated over minutes (multipath, atmosphere decorrelation,
     # orbit/clock): a filter averaging epochs does not average it down (a "consider" term)
     sigma_correlated_m: float = 0.0
+    # single-differenced L1 carrier (rover minus the reference station's, ``dgps.carrier``):
+    # rho + c (b_rover - b_base) + lambda (N_rover - N_base) + residuals, metres; None without a
+    # usable base carrier or while the rover's half-cycle ambiguity is unresolved
+    carrier_sd_m: float | None = None
+    carrier_sd_sigma_m: float = 0.0  # its 1-sigma (white part: noise, carrier multipath)
+    carrier_sd_corr_sigma_m: float = 0.0  # its correlated part (atmosphere over the baseline)
+    # continuity of carrier_sd_m: changes whenever either receiver lost lock (a new ambiguity)
+    carrier_arc: int = 0
 
 
 @dataclass(frozen=True)
@@ -127,3 +135,7 @@ class Estimator(Protocol):
 
     def last_clock_jump_m(self) -> float:
         """The size of the newest receiver clock jump the estimator reset its clock for."""
+
+    def report_extra(self, start_gps_s: float = 0.0) -> dict:
+        """The estimator's own section(s) of the run's report ({} when it has none; the RTK
+        estimator's fix state over time, sim seconds from ``start_gps_s``)."""

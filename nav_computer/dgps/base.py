@@ -105,6 +105,7 @@ class BaseCorrections:
     iono: IonoUtc | None = None  # coefficients the base models used (the rover uses the same)
     rate: dict[int, tuple[float, float]] = field(default_factory=dict)  # prn -> (Ddot m/s, its var)
     base_el_rad: dict[int, float] = field(default_factory=dict)  # prn -> elevation at the base
+    phase: dict = field(default_factory=dict)  # prn -> carrier.BasePhase (RTK)
 
     def predicted(self, prn: int, age_s: float) -> tuple[float, float]:
         """(D_i + Ddot_i age, the rate's share of its variance) at ``age_s`` after the epoch."""

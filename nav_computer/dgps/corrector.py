@@ -13,6 +13,12 @@ from archytas.contracts.ubx import GNSS_ID_GPS, IonoUtc, RawxEpoch
 from archytas.frames import C_MPS, ecef_to_geodetic
 from archytas.gnss.ephemeris import Ephemeris, EphemerisSet, sat_states_for_receiver
 from nav_computer.dgps.base import BaseClockCarry, BaseCorrections, CorrectionRates
+from nav_computer.dgps.carrier import (
+    CARRIER_MP_FRACTION,
+    BaseCarrierTrack,
+    RoverCarrierArcs,
+    cp_sigma_from_std_idx,
+)
 from nav_computer.dgps.geometry import AtmosphereFn, az_el
 from nav_computer.dgps.sigma import DgpsSigmaModel, pr_sigma_from_std_idx
 from nav_computer.estimators.hatch import L1_WAVELENGTH_M
@@ -62,6 +68,8 @@ class DgpsCorrector:
         self.sigma_model = DgpsSigmaModel(dgps_sigma_m)
         self._rates = CorrectionRates()
         self._clock = BaseClockCarry()
+        self.base_carrier = BaseCarrierTrack()
+        self.rover_arcs = RoverCarrierArcs()
         self._es_cache: dict[tuple, EphemerisSet] = {}
 
     # ------------------------------------------------------------------ base side
@@ -95,6 +103,15 @@ class DgpsCorrector:
         lat, lon, alt = ecef_to_geodetic(rx)
         iono, tropo = self.atmosphere(t_s, float(lat), float(lon), float(alt), az, el, iono)
         return np.asarray(iono) + np.asarray(tropo), el
+
+    def _tropo(self, t_s: float, rx: np.ndarray, sat_pos: np.ndarray) -> np.ndarray:
+        """The tropospheric model alone (the carrier's: the ionosphere advances the phase)."""
+        az, el = az_el(rx, sat_pos)
+        if self.atmosphere is None:
+            return np.zeros(len(el))
+        lat, lon, alt = ecef_to_geodetic(rx)
+        _, tropo = self.atmosphere(t_s, float(lat), float(lon), float(alt), az, el, None)
+        return np.asarray(tropo, dtype=float)
 
     def on_base_message(self, msg, t_s: float, late: bool = False) -> bool:
         """One reference-station message measured at ``t_s``; True when it was an observation
@@ -134,6 +151,16 @@ class DgpsCorrector:
         d_m = {p: raw[p] - clock for p in prns}
         iode = {p: self.ephemerides[p].iode for p in prns}
         _, el = az_el(self.base_pos_ecef_m, ss.pos_ecef_m)
+        # the carrier's term for RTK (dgps.carrier): phaserange + c dt_sv - T - rho
+        tropo_b = self._tropo(t_s, self.base_pos_ecef_m, ss.pos_ecef_m)
+        phi: dict[int, float] = {}
+        cmc: dict[int, float] = {}
+        for k, s in enumerate(obs):
+            if s.phaserange_m is not None and math.isfinite(s.phaserange_m):
+                phi[s.prn] = float(s.phaserange_m + C_MPS * ss.clock_s[k] - tropo_b[k]
+                                   - ss.range_m[k])
+                cmc[s.prn] = float(s.phaserange_m - s.pr_m)
+        phase = self.base_carrier.update(t_s, phi, cmc, {s.prn: s.lock_indicator for s in obs})
         self.corrections = BaseCorrections(
             t_s=t_s,
             delta_m=d_m,
@@ -143,6 +170,7 @@ class DgpsCorrector:
             iono=self.iono,
             rate=self._rates.update(t_s, d_m, iode),
             base_el_rad={p: float(e) for p, e in zip(prns, el, strict=False)},
+            phase=phase,
         )
         return self.corrections
 
@@ -197,6 +225,7 @@ class DgpsCorrector:
         # the carrier gets the same corrections as the code (SV clock, models, DGPS delta), so
         # that code minus carrier is the raw one (constant + 2 iono + noise: Hatch-smoothable)
         corr_cycles = (pr - pr_raw) / L1_WAVELENGTH_M
+        sd = self._carrier_sd(have_eph, corr, age, t_s, rx, ss, el)
         sats = []
         for k, m in enumerate(have_eph):
             if el[k] < self.elev_mask_rad:
@@ -213,6 +242,7 @@ class DgpsCorrector:
                 carrier_cycles=float(m.cp_cycles + corr_cycles[k]) if m.cp_valid else None,
                 cn0_dbhz=float(m.cno_dbhz),
                 sigma_correlated_m=float(sigma_corr[k]),
+                **sd.get(m.sv_id, {}),
             ))
         if len(sats) < 4:
             self.stats.rover_epochs_dropped += 1
@@ -220,6 +250,37 @@ class DgpsCorrector:
         self._count(fresh, age)
         return GnssEpoch(t_s=t_s, sats=tuple(sats), differential=fresh,
                          correction_age_s=float(age) if age is not None else None)
+
+    def _carrier_sd(self, meas, corr: BaseCorrections | None, age: float | None, t_s: float,
+                    rx: np.ndarray, ss, el: np.ndarray) -> dict[int, dict]:
+        """The single-differenced carrier of each satellite that has one (dgps.carrier), as
+        SatObservation fields; its sigma: both receivers' carrier noise (the rover's cpStdev,
+        the station's taken alike: RTCM 1004 carries none), carrier multipath at
+        ``CARRIER_MP_FRACTION`` of the code's models (``DgpsSigmaModel``), and the atmosphere's
+        decorrelation over the baseline (the correlated part, as for the code)."""
+        arcs = [self.rover_arcs.arc(m) for m in meas]  # every epoch: the arcs see every lock
+        if corr is None or age is None or not corr.phase or self.base_pos_ecef_m is None:
+            return {}
+        tropo_r = self._tropo(t_s, rx, ss.pos_ecef_m)
+        base_el = np.array([corr.base_el_rad.get(m.sv_id, e) for m, e in
+                            zip(meas, el, strict=False)])
+        sig_cp = np.array([cp_sigma_from_std_idx(m.cp_std_idx) for m in meas])
+        mp_air, gnd, atm = self.sigma_model.parts(el, base_el, rx, self.base_pos_ecef_m)
+        white = np.sqrt(2.0 * sig_cp**2 + CARRIER_MP_FRACTION**2 * (mp_air**2 + gnd))
+        out: dict[int, dict] = {}
+        for k, m in enumerate(meas):
+            bp = corr.phase.get(m.sv_id)
+            if bp is None or arcs[k] is None:
+                continue
+            phi_r = m.cp_cycles * L1_WAVELENGTH_M + C_MPS * float(ss.clock_s[k]) \
+                - float(tropo_r[k])
+            out[m.sv_id] = {
+                "carrier_sd_m": float(phi_r - (bp.phi_m + bp.rate_mps * float(age))),
+                "carrier_sd_sigma_m": float(white[k]),
+                "carrier_sd_corr_sigma_m": float(atm[k]),
+                "carrier_arc": (int(arcs[k]) << 24) | (bp.arc & 0xFFFFFF),
+            }
+        return out
 
     def _select(self, rawx: RawxEpoch, t_s: float):
         """The GPS measurements to use (valid, with an ephemeris; with a correction of the same
