@@ -99,6 +99,14 @@ EST_RANGES: dict[str, ParamRange] = {
                              "100 sigma is no gate at all"),
     "use_accelerometers": ParamRange(0.0, 1.0, "boolean"),
     "use_carrier_smoothing": ParamRange(0.0, 1.0, "boolean"),
+    "rtk_ratio_threshold": ParamRange(1.0, 100.0, "second-best over best squared norm: below "
+                                      "1 every candidate passes"),
+    "rtk_min_success_rate": ParamRange(0.5, 1.0, "a probability; below 0.5 a fix is a guess"),
+    "rtk_min_fixed": ParamRange(1.0, 30.0, "double differences fixed at least (1 .. the "
+                                "channels a receiver tracks)"),
+    "rtk_fix_and_hold": ParamRange(0.0, 1.0, "boolean"),
+    "rtk_code_corr_time_s": ParamRange(0.0, 3600.0, "0 = the code's errors white; an hour "
+                                       "exceeds any multipath correlation"),
     "hatch_window": ParamRange(1.0, 10000.0, "Hatch filter length M (epochs) divides the "
                                "update: 0 divides by zero; 1 = raw pseudoranges"),
     "pr_sigma_floor_m": ParamRange(0.01, 100.0, "a pseudorange 1-sigma floor: 0 gives an "

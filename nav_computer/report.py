@@ -94,4 +94,5 @@ def build(nc: NavComputer) -> dict[str, Any]:
                        "gap_max_s": prop.gap_max_s,
                        "bias_track_t_ba_bg": nc.bias_watch.track,
                        "unmeasured_s": nc.estimator.unmeasured_s()},
+        **nc.estimator.report_extra(nc.start_gps_s),
     }

@@ -89,6 +89,10 @@ def gps_raw(epoch: GnssEpoch, sol: NavSolution, pvt: NavPvt | None, plane: Tange
                       excluded)
     hdop, vdop = dops(epoch, np.asarray(sol.pos_ecef_m, float))
     fix = mav2.GPS_FIX_TYPE_DGPS if epoch.differential else mav2.GPS_FIX_TYPE_3D_FIX
+    if "rtk_fixed" in sol.flags:  # the rtk estimator's carrier-phase solution
+        fix = mav2.GPS_FIX_TYPE_RTK_FIXED
+    elif "rtk_float" in sol.flags:
+        fix = mav2.GPS_FIX_TYPE_RTK_FLOAT
     cov = np.asarray(sol.pos_cov_enu_m2, float)
     if pvt is not None:
         return GpsRaw(fix, pvt.lat_deg, pvt.lon_deg, pvt.hmsl_m, pvt.height_m, hdop, vdop,

@@ -8,6 +8,8 @@
 
 - ``complementary``: the seed's design (chapter IV, Appendix A), see ``complementary.py``.
 - ``ekf``: the seed's future work V.A-V.C (discrete, extended, tightly coupled), see ``ekf.py``.
+- ``rtk``: the EKF plus double-differenced carrier phase and integer ambiguities (seed V.D in
+  full), see ``rtk/estimator.py``.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from nav_computer.estimators.config import SEED_RV_DIAG, SEED_RW_DIAG, Estimator
 from nav_computer.estimators.hatch import HatchBank, HatchFilter
 from nav_computer.types import Estimator
 
-ESTIMATOR_NAMES: tuple[str, ...] = ("complementary", "ekf")
+ESTIMATOR_NAMES: tuple[str, ...] = ("complementary", "ekf", "rtk")
 
 
 def make_estimator(
@@ -35,6 +37,10 @@ def make_estimator(
         from nav_computer.estimators.ekf import EkfEstimator
 
         return EkfEstimator(config, origin_lat_rad, origin_lon_rad, origin_alt_m)
+    if name == "rtk":
+        from nav_computer.estimators.rtk.estimator import RtkEstimator
+
+        return RtkEstimator(config, origin_lat_rad, origin_lon_rad, origin_alt_m)
     raise ValueError(f"unknown estimator {name!r}; choose one of {ESTIMATOR_NAMES}")
 
 

@@ -65,6 +65,16 @@ class EstimatorConfig:
     init_yaw_sigma_rad: float = 0.1
     init_clock_sigma_m: float = 100.0
     init_clock_drift_sigma_mps: float = 1.0
+    # --- RTK (estimators.rtk): integer ambiguity validation (RTKLIB defaults: ratio 3, fix
+    # with >= 4 double differences; success rate 0.999: Verhagen & Teunissen's fixed-failure
+    # practice, bootstrapped as a lower bound)
+    rtk_ratio_threshold: float = 3.0
+    rtk_min_success_rate: float = 0.999
+    rtk_min_fixed: int = 4
+    rtk_fix_and_hold: bool = False
+    # correlation time of the code's correlated errors (``rtk._code_variance``): RTCA DO-229's
+    # airborne multipath curve is for 100 s smoothed code; station multipath repeats over minutes
+    rtk_code_corr_time_s: float = 100.0
     # --- complementary (the seed's design, chapter IV) ----------------------------------------
     comp_rw_accel_bias: float = 1.0  # eq. 4.7 first three diagonal entries
     comp_max_sats: int = 6  # the seed blends six pseudoranges; more -> best-geometry subset

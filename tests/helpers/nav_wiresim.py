@@ -265,6 +265,9 @@ class FakeEstimator:
     def last_clock_jump_m(self) -> float:
         return 0.0
 
+    def report_extra(self, start_gps_s: float = 0.0) -> dict:
+        return {}
+
     def solution(self) -> NavSolution:
         return NavSolution(self.t, self.pos.copy(), self.r.T @ np.array([50.0, 0.0, 0.0]),
                            0.0, 0.0, math.pi / 2, np.eye(3), np.eye(3), self.clock,

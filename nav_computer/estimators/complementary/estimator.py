@@ -186,6 +186,9 @@ class ComplementaryEstimator:
     def last_clock_jump_m(self) -> float:
         return self.control.last_clock_jump_m
 
+    def report_extra(self, start_gps_s: float = 0.0) -> dict:
+        return {}
+
     # ---------------------------------------------------------------- predict (IMU rate)
     def predict(self, imu: ImuSample) -> None:
         dt = imu.dt_s

@@ -118,6 +118,9 @@ class EkfEstimator:
     def last_clock_jump_m(self) -> float:
         return self.control.last_clock_jump_m
 
+    def report_extra(self, start_gps_s: float = 0.0) -> dict:
+        return {}
+
     # ---------------------------------------------------------------- predict
     def predict(self, imu: ImuSample) -> None:
         self._t_s = imu.t_s
@@ -213,8 +216,9 @@ class EkfEstimator:
         raim = ctl.last_raim
         r_scale = pc.variance_factor if (pc is not None and raim is not None
                                          and not raim.passed) else 1.0
-        dx = np.zeros(N)
         p = self.p
+        n = p.shape[0]  # 17, or more with the RTK estimator's ambiguities
+        dx = np.zeros(n)
         records: list[InnovationRecord] = []
         used: list[int] = []
         rejected: list[int] = []
@@ -226,10 +230,11 @@ class EkfEstimator:
                                        self.cfg.gate_sigma, True, False)
         else:  # not consistent with the prior (dv None), or the epoch is not fused
             records += self._doppler_unfused(t, dop, prior.v_ant_enu_mps, rejected=True)
+        code_var = self._code_variance(sats)
         for i, prn in enumerate(sats.prns):
             h = pseudorange_jacobian(prior.pos_enu_m, prior.c_body_to_enu, self.lever_body_m,
-                                     sats.pos_enu_m[i])
-            r = float(sats.sigma_m[i] ** 2) * r_scale
+                                     sats.pos_enu_m[i], n)
+            r = float(code_var[i]) * r_scale
             p, dx, nu, s, ratio, fused = scalar_update(p, dx, h, float(residual[i]), r,
                                                        self.cfg.gate_sigma, fuse=fuse)
             if fused:
@@ -256,12 +261,18 @@ class EkfEstimator:
             self._consider = consider_position_cov(los, sats.sigma_m[k], sc)
         return records
 
+    def _code_variance(self, sats) -> np.ndarray:
+        """R of each pseudorange: its modelled 1-sigma squared (the time-correlated part is
+        carried by the consider covariance of the output, ``geometry.consider_position_cov``)."""
+        return sats.sigma_m**2
+
     def _doppler_unfused(self, t: float, dop, v_ant: np.ndarray,
                          rejected: bool) -> list[InnovationRecord]:
         """The records of a Doppler fix that is not fused (none without a fix)."""
         if dop is None:
             return []
-        nu3, s3 = velocity_innovation(self.p, np.zeros(N), dop.vel_enu_mps - v_ant, dop.cov)
+        nu3, s3 = velocity_innovation(self.p, np.zeros(self.p.shape[0]), dop.vel_enu_mps - v_ant,
+                                      dop.cov)
         return doppler_records(t, dop.vel_enu_mps, dop.cov, nu3, s3, self.cfg.gate_sigma,
                                False, rejected)
 

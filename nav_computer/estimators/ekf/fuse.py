@@ -29,11 +29,13 @@ def pseudorange_h(p_enu: np.ndarray, c_body_to_enu: np.ndarray, lever_body: np.n
 
 
 def pseudorange_jacobian(p_enu: np.ndarray, c_body_to_enu: np.ndarray, lever_body: np.ndarray,
-                         sat_enu: np.ndarray) -> np.ndarray:
+                         sat_enu: np.ndarray, n: int = N) -> np.ndarray:
+    """H of one pseudorange over an error state of ``n`` (the 17, or more when the RTK
+    estimator appends its ambiguities)."""
     cl = c_body_to_enu @ lever_body
     d = sat_enu - (p_enu + cl)
     e = d / math.sqrt(d @ d)
-    h = np.zeros(N)
+    h = np.zeros(n)
     h[P_] = -e
     # d(C l)/d dtheta = -[(C l) x]  ->  d rho = -e' (-[(C l) x]) dtheta
     # e' [a x] dtheta = e . (a x dtheta) = (e x a) . dtheta
@@ -56,7 +58,7 @@ def scalar_update(p: np.ndarray, dx: np.ndarray, h: np.ndarray, residual: float,
         return p, dx, nu, s, ratio, False
     k = ph / s
     dx = dx + k * nu
-    ikh = np.eye(N) - np.outer(k, h)
+    ikh = np.eye(p.shape[0]) - np.outer(k, h)
     p = ikh @ p @ ikh.T + r * np.outer(k, k)  # P = (I-KH)P(I-KH)' + KRK'
     return 0.5 * (p + p.T), dx, nu, s, ratio, True
 
@@ -69,7 +71,7 @@ def velocity_update(p: np.ndarray, dx: np.ndarray, residual3: np.ndarray, r3: np
     s = p[V_, V_] + r3
     k = np.linalg.solve(s, p[V_, :]).T  # P H' S^-1  (S symmetric)
     dx = dx + k @ nu
-    ikh = np.eye(N)
+    ikh = np.eye(p.shape[0])
     ikh[:, V_] -= k
     p = ikh @ p @ ikh.T + k @ r3 @ k.T
     return 0.5 * (p + p.T), dx, nu, s

@@ -122,7 +122,11 @@ class CovariancePredictor:
         return self._acc_dt
 
     def step(self, p: np.ndarray, c_body_to_enu: np.ndarray) -> np.ndarray:
-        """P <- Phi P Phi' + Qd over the accumulated time (no-op when nothing accumulated)."""
+        """P <- Phi P Phi' + Qd over the accumulated time (no-op when nothing accumulated).
+
+        ``p`` may carry constant states after the 17 (the RTK estimator's float ambiguities:
+        no dynamics, no process noise): their block is kept and their cross-covariance with the
+        17 becomes Phi P_xa."""
         t = self._acc_dt
         if t <= 0.0:
             return p
@@ -154,5 +158,12 @@ class CovariancePredictor:
             for k in range(3):
                 qd[9 + k, 9 + k] += ia
                 qd[12 + k, 12 + k] += ig
+        if p.shape[0] > N:  # [[Phi Pxx Phi' + Qd, Phi Pxa], [Pax Phi', Paa]]
+            out = p.copy()
+            pxx = phi @ p[:N, :N] @ phi.T + qd
+            out[:N, :N] = 0.5 * (pxx + pxx.T)
+            out[:N, N:] = phi @ p[:N, N:]
+            out[N:, :N] = out[:N, N:].T
+            return out
         p = phi @ p @ phi.T + qd
         return 0.5 * (p + p.T)
