@@ -54,6 +54,17 @@ class SimConfig:
     # velocity is the CG's (exact with a zero lever arm)
     doppler_sigma_mps: float | None = None
     clock_jump: tuple[float, float] | None = None  # (since start, metres): a receiver clock step
+    # single-differenced L1 carrier (the RTK estimator's input): range + clock + lambda N_i +
+    # white noise of this 1-sigma (None: no carrier); N_i an integer drawn per satellite
+    carrier_sigma_m: float | None = None
+    # (prn, since start, cycles): a slip the receivers did not flag (same arc)
+    carrier_slip: tuple[int, float, float] | None = None
+    # (prn, since start): the receivers flag a loss of lock (a new arc, a new N_i)
+    carrier_new_arc: tuple[int, float] | None = None
+    # a time-correlated code error per satellite (first-order Gauss-Markov: multipath), given to
+    # the estimator as SatObservation.sigma_correlated_m
+    pr_corr_sigma_m: float = 0.0
+    pr_corr_tau_s: float = 100.0
 
 
 @dataclass
@@ -147,6 +158,11 @@ def simulate(cfg: SimConfig) -> SimRun:
     q_c, q_d = C_MPS**2 * cfg.clock_s1_s, C_MPS**2 * cfg.clock_s2_per_s
     clk, drift = 1000.0, 0.5
     gnss: dict[int, GnssEpoch] = {}
+    crng = np.random.default_rng([cfg.seed, 77])  # the carrier's own stream (others unchanged)
+    mrng = np.random.default_rng([cfg.seed, 78])  # the correlated code error's
+    mp = mrng.normal(0.0, cfg.pr_corr_sigma_m, cfg.n_sats)
+    amb = crng.integers(-500_000, 500_000, cfg.n_sats)  # integer cycles
+    amb2 = crng.integers(-500_000, 500_000, cfg.n_sats)  # after a flagged loss of lock
     step_k = int(round(cfg.imu_rate_hz / cfg.gnss_rate_hz))
     last_t = 0.0
     for k in range(step_k, n, step_k):
@@ -158,6 +174,11 @@ def simulate(cfg: SimConfig) -> SimRun:
         clk, drift = clk + drift * tau + w[0], drift + w[1]
         last_t = tk
         noise = rng.normal(0.0, cfg.pr_sigma_m, cfg.n_sats)
+        if cfg.pr_corr_sigma_m > 0.0:
+            phi = math.exp(-tau / cfg.pr_corr_tau_s)
+            mp = phi * mp + math.sqrt(1.0 - phi * phi) * mrng.normal(0.0, cfg.pr_corr_sigma_m,
+                                                                     cfg.n_sats)
+            noise = noise + mp
         if cfg.outage is not None and cfg.outage[0] <= tk < cfg.outage[1]:
             continue
         obs = []
@@ -173,15 +194,32 @@ def simulate(cfg: SimConfig) -> SimRun:
                 e = (s_enu - ant[k]) / np.linalg.norm(s_enu - ant[k])
                 rr = float(e @ (sat_v[i] - vel[k])) + drift + rng.normal(0.0, cfg.doppler_sigma_mps)
                 dop_hz = -rr / L1_WAVELENGTH_M
+            carrier: dict = {}
+            if cfg.carrier_sigma_m is not None:
+                new_arc = (cfg.carrier_new_arc is not None and cfg.carrier_new_arc[0] == prns[i]
+                           and tk >= cfg.carrier_new_arc[1])
+                n_i = float(amb2[i] if new_arc else amb[i])
+                if cfg.carrier_slip is not None and cfg.carrier_slip[0] == prns[i] \
+                        and tk >= cfg.carrier_slip[1]:
+                    n_i += cfg.carrier_slip[2]
+                rng_i = float(np.linalg.norm(s_enu - ant[k]))
+                carrier = {
+                    "carrier_sd_m": rng_i + clk + L1_WAVELENGTH_M * n_i
+                    + float(crng.normal(0.0, cfg.carrier_sigma_m)),
+                    "carrier_sd_sigma_m": cfg.carrier_sigma_m,
+                    "carrier_arc": 2 if new_arc else 1,
+                }
             obs.append(
                 SatObservation(
                     prns[i],
                     tangent.pos_ecef(s_enu),
                     tangent.vec_ecef(sat_v[i]),
                     pr,
-                    cfg.pr_sigma_m,
+                    math.hypot(cfg.pr_sigma_m, cfg.pr_corr_sigma_m),
                     float(el[i]),
                     doppler_hz=dop_hz,
+                    sigma_correlated_m=cfg.pr_corr_sigma_m,
+                    **carrier,
                 )
             )
         gnss[k] = GnssEpoch(T0_GPS_S + tk, tuple(obs), True, 2.0)

@@ -167,7 +167,12 @@ class WireSim:
     def base_obs_frame(self, t_s: float) -> bytes:
         ephs = self.visible(t_s, self.base_ecef)
         prs = self.pseudoranges(t_s, self.base_ecef, self.base_clock(t_s), ephs)
-        sats = [rtcm3.RtcmSatObs(p, pr, None, 127, 45.0) for p, pr in prs.items()]
+        if self.carrier:  # the station's carrier alike (its own integers), locked from t0
+            lock = rtcm3.lock_indicator(t_s - self.t0)
+            sats = [rtcm3.RtcmSatObs(p, pr, pr + L1_WAVELENGTH_M * (700 * p - 5), lock, 45.0)
+                    for p, pr in prs.items()]
+        else:
+            sats = [rtcm3.RtcmSatObs(p, pr, None, 127, 45.0) for p, pr in prs.items()]
         week = int(t_s // 604800)
         return rtcm3.encode_1004(rtcm3.observations_from(7, t_s - week * 604800, sats))
 
