@@ -45,7 +45,10 @@ def _innovation_summary(path: Path) -> dict | None:
     # pseudorange records ("pr:Gnn") apart from the Doppler velocity's ("dop:vE" ...)
     dop = (np.array([str(x).startswith("dop:") for x in src.tolist()]) if src is not None
            else np.zeros(n, bool))
-    pr = ~dop
+    # and the rtk estimator's double-differenced carriers ("cp:Gnn")
+    cp = (np.array([str(x).startswith("cp:") for x in src.tolist()]) if src is not None
+          else np.zeros(n, bool))
+    pr = ~dop & ~cp
 
     def ratios(m: np.ndarray) -> tuple[float | None, float | None]:
         x = tr[m]
@@ -65,11 +68,16 @@ def _innovation_summary(path: Path) -> dict | None:
         out["doppler"] = {"records": int(dop.sum()), "fused": int((fused & dop).sum()),
                           "rejected": int((rejected & dop).sum()), "mean_test_ratio": d_mean,
                           "max_test_ratio": d_max}
+    if cp.any():
+        c_mean, c_max = ratios(cp)
+        out["carrier"] = {"records": int(cp.sum()), "fused": int((fused & cp).sum()),
+                          "rejected": int((rejected & cp).sum()), "mean_test_ratio": c_mean,
+                          "max_test_ratio": c_max}
     # the seed's Table 3.1 layout, per satellite: mean and sigma of the pseudorange innovations
     inn = c.get("innovation")
     if src is not None and inn is not None:
         per: dict[str, dict] = {}
-        for s in sorted({str(x) for x, d in zip(src.tolist(), dop, strict=True) if not d}):
+        for s in sorted({str(x) for x, d in zip(src.tolist(), pr, strict=True) if d}):
             m = (src == s) & fused
             if m.sum() >= 2:
                 x = inn[m].astype(float)

@@ -266,7 +266,7 @@ class RtkEstimator(EkfEstimator):
                       min_success_rate=cfg.rtk_min_success_rate, min_fixed=cfg.rtk_min_fixed,
                       partial=True, order=order)
         if not fix.fixed:
-            self.stats[f"float:{fix.reason}"] += 1
+            self.stats[f"float:{_reason_kind(fix.reason)}"] += 1
             self._fix_streak = 0
             self._set_state(t, "float", 0, fix.ratio)
             return
@@ -365,3 +365,10 @@ class RtkEstimator(EkfEstimator):
                     for h in self.history],
             }
         }
+
+
+def _reason_kind(reason: str) -> str:
+    """The kind of a refused fix, for counting (the reason text carries the numbers)."""
+    kinds = [k for k, word in (("ratio", "ratio"), ("success_rate", "success rate"),
+                               ("too_few", "min_fixed")) if word in reason]
+    return "+".join(kinds) or "other"
