@@ -398,9 +398,11 @@ class NavComputer:
         sparse = newest is not None and gps_s - newest > 1.5 * self.imu_drv.nominal_dt_s
         wire = self.watchdog.state
         # lost or slow IMU: MAVLink on the bench clock; a late (delayed) IMU keeps its rates on
-        # the sample times (ticking here too would push the output slots ahead of them)
+        # the sample times.  A clock tick takes only its own slots (``clock=True``): samples
+        # still to come (a delayed link; the clock's acks overtaking their frames) fill the rest
         if self.mav is not None and (wire["imu_lost"] or (sparse and not wire["imu_late"])):
-            self.mav.tick(gps_s - self.start_gps_s, self.predictor.output, self.status)
+            self.mav.tick(gps_s - self.start_gps_s, self.predictor.output, self.status,
+                          clock=True)
             self.mav.poll()
 
     def _check_wires(self, t_s: float, s: ImuSample | None) -> None:

@@ -106,9 +106,59 @@ class _Writer:
             e.send(buf)
 
 
-def _due(t_s: float, last_slot: int | None, rate_hz: float) -> tuple[bool, int]:
-    slot = math.floor(t_s * rate_hz + 1e-6)
-    return (last_slot is None or slot > last_slot), slot
+# the largest lead of the bench clock over IMU samples still to come whose slots stay open: the
+# longest CAN delay the fault catalogue accepts (archytas.contracts.faults.CAN_MAX_DELAY_S)
+MAX_CLOCK_LEAD_S = 10.0
+
+
+class _Slots:
+    """The send slots of one schedule on the sim-time grid ``k / rate_hz``: each slot is sent at
+    most once, by the first tick that falls in it, whatever order the ticks come in.
+
+    Two tick sources, each monotone in sim time: the newest IMU sample (``tick``) and the bench
+    clock (``tick(clock=True)``, while the CAN stream is silent or sparse).  In fast mode the
+    clock (the IMU's lockstep acks, on Zenoh) and the samples (on CAN) interleave as the wall
+    clock has it, and with a delayed CAN link the clock runs ahead of samples that are still to
+    come.  A clock tick therefore takes its own slot only: the slots it jumped over stay open
+    (``holes``) for those samples, and a sample closes every hole below its own slot (the clock
+    never ticks behind the newest sample, so nothing else could fill them).  The slots sent in a
+    window are then the union of the samples' and the clock's slots: the same for any
+    interleaving of the same two streams."""
+
+    __slots__ = ("rate_hz", "last", "holes")
+
+    def __init__(self, rate_hz: float) -> None:
+        self.rate_hz = float(rate_hz)
+        self.last: int | None = None  # the highest slot sent
+        self.holes: set[int] = set()  # slots below ``last`` a clock tick jumped over
+
+    def take(self, t_s: float, clock: bool = False) -> bool:
+        """True (and the slot taken) when the slot of ``t_s`` has not been sent yet."""
+        slot = math.floor(t_s * self.rate_hz + 1e-6)
+        last, holes = self.last, self.holes
+        if last is None or slot > last:
+            if not clock:
+                holes.clear()
+            elif last is not None and slot > last + 1:
+                lo = max(last + 1, slot - math.ceil(MAX_CLOCK_LEAD_S * self.rate_hz))
+                holes.update(range(lo, slot))
+            self.last = slot
+            return True
+        if not holes:
+            return False
+        hit = slot in holes
+        if not clock:  # no later sample is older: the holes up to this one are closed
+            self.holes = {h for h in holes if h > slot}
+        elif hit:
+            holes.discard(slot)
+        return hit
+
+    def next_due_s(self) -> float:
+        """The earliest sim time at which ``take`` can be True (1e-9 s margin below it)."""
+        k = self.last + 1 if self.last is not None else -math.inf
+        if self.holes:
+            k = min(k, min(self.holes))
+        return (k - 1e-6) / self.rate_hz - 1e-9
 
 
 def _value(x):
@@ -158,10 +208,10 @@ class MavlinkOut(TelemetryMessages):
         self.leap_s = int(leap_s)  # GPS - UTC [s]; the node updates it from RXM-RAWX
         self._rates = {"hb": 1.0, "pos": pos_rate_hz, "local": local_rate_hz,
                        "est": status_rate_hz, "vib": vibration_rate_hz}
-        self._slots: dict[str, int | None] = {k: None for k in self._rates}
-        # per-message schedules: the added GCS messages, and any a GCS set an interval for
-        # (name -> [rate_hz, last slot]); ``_custom``: GCS-set rates (0 = off)
-        self._streams: dict[str, list] = {n: [r, None] for n, r in gcs.DEFAULT_RATES_HZ.items()}
+        self._slots = {k: _Slots(r) for k, r in self._rates.items()}
+        # per-message schedules: the added GCS messages, and any a GCS set an interval for;
+        # ``_custom``: GCS-set rates (0 = off)
+        self._streams = {n: _Slots(r) for n, r in gcs.DEFAULT_RATES_HZ.items()}
         self._custom: dict[str, float] = {}
         self._next_due_s = -math.inf  # nothing is due before this sim time (tick's fast exit)
         self.counts: dict[str, int] = {}
@@ -211,21 +261,16 @@ class MavlinkOut(TelemetryMessages):
         self.counts[name] = self.counts.get(name, 0) + 1
 
     def _update_next_due(self) -> None:
-        """The earliest sim time at which a slot can change (1e-9 s margin below it)."""
+        """The earliest sim time at which a slot can be taken (-inf: one never sent)."""
         nxt = math.inf
-        for k, rate in self._rates.items():
-            last = self._slots[k]
-            if last is None:
-                return  # something was never sent: check at every tick
-            nxt = min(nxt, (last + 1 - 1e-6) / rate - 1e-9)
-        for rate, last in self._streams.values():
-            if last is None:
-                return
-            nxt = min(nxt, (last + 1 - 1e-6) / rate - 1e-9)
+        for sched in (*self._slots.values(), *self._streams.values()):
+            nxt = min(nxt, sched.next_due_s())
         self._next_due_s = nxt
 
-    def tick(self, sim_t_s: float, out, status) -> None:
-        """Send whatever is due at ``sim_t_s`` (called at every newest IMU sample).
+    def tick(self, sim_t_s: float, out, status, clock: bool = False) -> None:
+        """Send whatever is due at ``sim_t_s``: called at every newest IMU sample, and with
+        ``clock`` at the bench clock while the CAN stream is silent or sparse (its slots only:
+        ``_Slots``).
 
         ``out`` (PredictedOutput | None) and ``status`` (NavStatus) may be given as values or as
         zero-argument callables; callables are called only when a message needs them."""
@@ -250,17 +295,13 @@ class MavlinkOut(TelemetryMessages):
         for group, names in GROUPS.items():
             if group != "hb" and o() is None:
                 break
-            due, slot = _due(sim_t_s, self._slots[group], self._rates[group])
-            if not due:
+            if not self._slots[group].take(sim_t_s, clock):
                 continue
-            self._slots[group] = slot
             for name in names:
                 if name not in custom:
                     self._produce(name, sim_t_s, ms, o if group != "hb" else None, st)
         for name, sched in self._streams.items():
-            due, slot = _due(sim_t_s, sched[1], sched[0])
-            if due:
-                sched[1] = slot
+            if sched.take(sim_t_s, clock):
                 self._produce(name, sim_t_s, ms, o, st)
         self._update_next_due()
 
@@ -357,13 +398,13 @@ class MavlinkOut(TelemetryMessages):
         if rate_hz is None:
             self._custom.pop(name, None)
             if name in gcs.DEFAULT_RATES_HZ:
-                self._streams[name] = [gcs.DEFAULT_RATES_HZ[name], None]
+                self._streams[name] = _Slots(gcs.DEFAULT_RATES_HZ[name])
             else:
                 self._streams.pop(name, None)
         else:
             self._custom[name] = rate_hz
             if rate_hz > 0:
-                self._streams[name] = [rate_hz, None]
+                self._streams[name] = _Slots(rate_hz)
             else:
                 self._streams.pop(name, None)
         self._next_due_s = -math.inf

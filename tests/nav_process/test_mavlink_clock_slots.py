@@ -1,0 +1,136 @@
+"""MAVLink rates in sim time do not depend on how the bench clock interleaves with the CAN stream.
+
+In fast mode the nav computer's bench clock while CAN is silent is the IMU's lockstep ack (Zenoh,
+every 20 ms of sim time), and the order in which those acks and the CAN frames reach it is the
+wall clock's (docs/faults.md 4.6: acks up to 0.45 s behind the frames sent after them).  GIVEN
+one CAN stream with a 0.5 s link delay (the catalogue's ``delayed``: frames leave 0.5 s after
+their sample time, FIFO) and the ack grid, fed to one ``NavComputer`` in the exact bench order,
+with the acks late in seeded random bursts, or early, WHEN the GCS counts what it receives,
+THEN every ordering gives the same GLOBAL_POSITION_INT / ESTIMATOR_STATUS slots, and all of them:
+50 Hz / 5 Hz (``MavlinkOut`` defaults), since every 20 ms slot of the window holds a sample.
+Before the fix a clock tick ahead of the delayed samples took every slot up to it."""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")  # the listener speaks MAVLink 2 (pymavlink's switch)
+from pymavlink import mavutil  # noqa: E402
+
+from nav_computer.core import NavComputer  # noqa: E402
+from nav_computer.output import TangentPlane  # noqa: E402
+from tests.helpers.nav_wiresim import FakeEstimator, WireSim, scenario  # noqa: E402
+
+DURATION_S = 8.0
+DELAY_S = 0.5  # the catalogue's delayed default (tests/helpers/imu_catalogue_schedule.py)
+FAULT = (3.0, 5.0)  # sim s: samples with their time in here leave DELAY_S late
+ACK_PERIOD_S = 0.02  # the IMU node's ack period (emulators/imu_can/node.py)
+WINDOW = (2.0, 7.5)  # counted: after the first fix (1 s epochs), fault and recovery inside
+POS_HZ, EST_HZ = 50.0, 5.0  # MavlinkOut's GLOBAL_POSITION_INT / ESTIMATOR_STATUS rates
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _bench_stream(sc):
+    """(bench s, order, wire, payload) of the wires as the link shim sends them: a frame
+    of a sample inside FAULT at its sample time + DELAY_S, never before a frame sent before it
+    (archytas/faults/can_link.py's FIFO); GNSS at its own time."""
+    sim = WireSim(sc)
+    out, fifo = [], -math.inf
+    for t, wire, payload in sim.wires(DURATION_S):
+        rel = t - sim.t0
+        bench = rel
+        if wire == "can":
+            bench = max(rel + (DELAY_S if FAULT[0] <= rel < FAULT[1] else 0.0), fifo)
+            fifo = bench
+        out.append((bench, 0, wire, payload))
+    return out
+
+
+def _with_acks(stream, lag_s):
+    """The stream with the ack of every ACK_PERIOD_S at bench time ``T + lag_s(T)`` (kept in
+    order: an ack never overtakes the one before it), after the frames of the same bench time."""
+    acks, prev = [], -math.inf
+    for k in range(1, int(DURATION_S / ACK_PERIOD_S) + 1):
+        t = k * ACK_PERIOD_S
+        prev = max(prev, t + lag_s(t))
+        acks.append((prev, 1, "ack", t))
+    return sorted(stream + acks, key=lambda e: (e[0], e[1]))
+
+
+def _run(tmp_path, events) -> dict[str, list[int]]:
+    sc = scenario()
+    port = _free_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
+    pl = TangentPlane(sc.origin.lat_rad, sc.origin.lon_rad, sc.origin.alt_m)
+    nc = NavComputer(sc, "fake", tmp_path, estimator=FakeEstimator(pl.origin_ecef_m, pl.r_enu_ecef),
+                     mavlink_endpoints=[f"udpout:127.0.0.1:{port}"], mavlink_allow_unsigned=True)
+    got: dict[str, list[int]] = {"GLOBAL_POSITION_INT": [], "ESTIMATOR_STATUS": []}
+
+    def drain(timeout: float) -> None:
+        while (m := gcs.recv_match(blocking=timeout > 0, timeout=timeout or None)) is not None:
+            if m.get_type() in got:  # ESTIMATOR_STATUS: time_usec (the same sim time)
+                got[m.get_type()].append(getattr(m, "time_boot_ms", None)
+                                         or round(m.time_usec / 1000))
+
+    try:
+        for i, (_, _, wire, payload) in enumerate(events):
+            if wire == "can":
+                nc.on_can(payload)
+            elif wire == "ubx":
+                nc.on_ubx(payload)
+            elif wire == "rtcm":
+                nc.on_rtcm(payload)
+            else:
+                nc.on_clock(nc.start_gps_s + payload)
+            if i % 100 == 0:  # read as it goes: the socket buffer holds ~270 datagrams
+                drain(0.0)
+        drain(0.3)
+        sent = dict(nc.mav.counts)
+    finally:
+        nc.close()
+        gcs.close()
+    for name, ms in got.items():  # nothing lost between the sockets: the count is the sender's
+        assert len(ms) == sent[name], (name, len(ms), sent[name])
+    return got
+
+
+def _slots(ms: list[int], rate_hz: float) -> list[int]:
+    lo, hi = WINDOW
+    return sorted(math.floor(m / 1000.0 * rate_hz + 1e-6) for m in ms
+                  if lo <= m / 1000.0 < hi)
+
+
+def test_rates_in_a_delayed_window_do_not_depend_on_the_ack_interleaving(tmp_path):
+    stream = _bench_stream(scenario())
+    rng = np.random.default_rng(20261217)
+    burst = {k: float(rng.uniform(0.0, 0.45)) for k in range(int(DURATION_S / 0.25) + 1)}
+    orders = {
+        "exact": lambda t: 0.0,
+        # late in bursts: each 0.25 s block of acks up to 0.45 s behind (the diagnosis)
+        "late": lambda t: burst[int(t / 0.25)],
+        # early: before the frames of the last three samples (a reader thread behind)
+        "early": lambda t: -0.015,
+    }
+    res = {}
+    for name, lag in orders.items():
+        d = tmp_path / name
+        d.mkdir()
+        got = _run(d, _with_acks(stream, lag))
+        res[name] = (_slots(got["GLOBAL_POSITION_INT"], POS_HZ),
+                     _slots(got["ESTIMATOR_STATUS"], EST_HZ))
+    n = WINDOW[1] - WINDOW[0]
+    for name, (pos, est) in res.items():
+        # every slot once: no slot twice, none missing
+        assert pos == list(range(round(WINDOW[0] * POS_HZ), round(WINDOW[1] * POS_HZ))), (
+            name, len(pos), round(n * POS_HZ))
+        assert est == list(range(round(WINDOW[0] * EST_HZ), round(WINDOW[1] * EST_HZ))), (
+            name, len(est), round(n * EST_HZ))
