@@ -19,7 +19,7 @@ import signal
 import sys
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 
 from archytas.node_loop import STOPPED_BY_SIGNAL
 from nav_computer.core import NavComputer
@@ -28,6 +28,9 @@ from nav_computer.types import ImuSample
 NODE = "nav_computer"
 
 QUEUE_MAX = 100_000
+# lockstep: a CAN frame after a gap in the IMU stream waits at most this long (wall s) for the
+# IMU's ack of its time (an IMU that stopped acking: the end of the run, a dead emulator)
+HOLD_MAX_WALL_S = 0.5
 
 
 class LiveLoop:
@@ -57,6 +60,12 @@ class LiveLoop:
         self.last_can_wall = time.monotonic()
         self.imu_clock_s = -1.0  # newest imu_can lockstep ack (sim s)
         self.realtime_watchdog = not gnss_sources  # no lockstep: the wall clock drives the watchdog
+        # lockstep: the IMU's acks merged into the CAN stream in the IMU's own order (``_clock``)
+        self._deferred: deque[float] = deque()  # acks received while frames were pending (sim s)
+        self._held: deque = deque()  # CAN frames waiting for the IMU's ack of their time
+        self._held_since = 0.0  # wall time the oldest held frame was held
+        self._hold_timed_out = False  # no more holds until the next IMU ack
+        self.hold: Counter[str] = Counter()  # frames held / released by ack / by timeout
         self._reader = threading.Thread(target=self._can_reader, name="can-reader", daemon=True)
 
     def enqueue(self, kind: str, payload) -> None:
@@ -77,10 +86,11 @@ class LiveLoop:
                 self.enqueue("can", msg)
 
     def can_pending(self) -> bool:
-        """CAN frames not yet processed: queued, or still in the bus socket.  The IMU's ack can
-        overtake its frames (Zenoh vs the CAN reader thread); the IMU is judged against that
-        clock only when nothing of it is pending, so there is no allowance to tune."""
-        if self.can_enqueued != self.can_processed:
+        """CAN frames not yet processed, other than those held for an ack (``_clock``): queued,
+        or still in the bus socket.  The IMU's ack can overtake its frames (Zenoh vs the CAN
+        reader thread); the IMU is judged against that clock only when nothing of it is pending,
+        so there is no allowance to tune."""
+        if self.can_enqueued != self.can_processed + len(self._held):
             return True
         try:
             fd = self.bus.fileno()
@@ -120,11 +130,108 @@ class LiveLoop:
             return None
 
     def _process(self, kind: str | None, payload) -> ImuSample | None:
-        nc = self.nc
+        if self.realtime_watchdog:
+            if kind == "can":
+                self.can_processed += 1
+                self.last_can_wall = time.monotonic()
+                return self.nc.on_can(payload)
+            self._other(kind, payload)
+            return None
+        s = None
         if kind == "can":
-            self.can_processed += 1
             self.last_can_wall = time.monotonic()
-            return nc.on_can(payload)
+            self._held.append(payload)
+        elif kind == "ack" and payload[0] == "imu_can":
+            self._imu_ack(payload[1])
+        else:
+            self._other(kind, payload)
+        if self._held:
+            s = self._release_held()
+        if self._deferred and not self._held and not self.can_pending():
+            self._apply_deferred()
+        return s
+
+    # ------------------------------------------------------------------ lockstep: the IMU clock
+    # The IMU emulator sends its frames, then acks the sim time it has reached: its ack T comes
+    # after every frame it sent up to T and before every frame it sends later, and a frame leaves
+    # at its sample time or later (a delayed link), so an ack T precedes every frame stamped after
+    # T.  The two ride different transports (Zenoh, CAN), so here they are merged back into that
+    # order: an ack waits (``_deferred``) while frames are pending and is applied before the
+    # first frame stamped after it; a frame after a gap in the IMU stream (where the acks are the
+    # clock that ticks MAVLink and the watchdog) waits (``_held``) for the ack of its time, so that
+    # every ack before it has been applied.  What cannot be merged from the wires: a delayed
+    # frame (stamped before an ack, sent after it) against the acks of its delay.
+    def _imu_ack(self, sim_t: float) -> None:
+        # the IMU emulator has sent every frame up to sim_t: the bench clock for the wire
+        # watchdog while the CAN stream is silent
+        if sim_t < 0.0:
+            return
+        self.imu_clock_s = max(self.imu_clock_s, sim_t)
+        self._hold_timed_out = False
+        self._deferred.append(sim_t)  # after the acks before it, always
+        if self._held and sim_t < self._frame_sim_s(self._held[0]):
+            self._apply_deferred()  # before the held frame (and everything after it)
+        elif not self._held and not self.can_pending():
+            self._apply_deferred()
+
+    def _apply_deferred(self) -> None:
+        while self._deferred:
+            self._clock(self._deferred.popleft())
+
+    def _clock(self, sim_t: float) -> None:
+        nc = self.nc
+        newest = nc.horizon.newest_imu_s
+        if newest is None or nc.start_gps_s + sim_t > newest:  # else no news (on_clock)
+            nc.on_clock(nc.start_gps_s + sim_t)
+
+    def _frame_sim_s(self, msg) -> float:
+        ts = getattr(msg, "timestamp", None)
+        if ts is None or not math.isfinite(ts):
+            return -math.inf
+        return float(ts) - self.nc.start_gps_s
+
+    @property
+    def holding(self) -> bool:
+        return bool(self._held)
+
+    def flush_held(self) -> None:
+        """Process every held frame now (the end of the run)."""
+        self._hold_timed_out = True
+        self._release_held()
+
+    def _release_held(self) -> ImuSample | None:
+        """Process the held frames in order, each after the acks before it; stop at a frame
+        after a gap whose ack has not arrived (at most HOLD_MAX_WALL_S, then no hold until the
+        next ack)."""
+        nc, held, out = self.nc, self._held, None
+        gap_s = 1.5 * nc.imu_drv.nominal_dt_s
+        while held:
+            t = self._frame_sim_s(held[0])
+            newest = nc.horizon.newest_imu_s
+            if (not self._hold_timed_out and newest is not None and t > self.imu_clock_s
+                    and nc.start_gps_s + t - newest > gap_s):
+                now = time.monotonic()
+                if self._held_since == 0.0:
+                    self._held_since = now
+                    self.hold["held"] += 1
+                if now - self._held_since < HOLD_MAX_WALL_S:
+                    return out
+                self.hold["released_by_timeout"] += 1
+                self._hold_timed_out = True
+            elif self._held_since != 0.0:
+                self.hold["released_by_ack"] += 1
+            self._held_since = 0.0
+            while self._deferred and self._deferred[0] < t:
+                self._clock(self._deferred.popleft())
+            msg = held.popleft()
+            self.can_processed += 1
+            s = nc.on_can(msg)
+            if s is not None:
+                out = s
+        return out
+
+    def _other(self, kind: str | None, payload) -> None:
+        nc = self.nc
         if kind in ("ubx", "rtcm"):
             if kind == "ubx":
                 nc.on_ubx(payload)
@@ -132,13 +239,7 @@ class LiveLoop:
                 nc.on_rtcm(payload)
         elif kind == "ack":
             node, sim_t = payload
-            if node == "imu_can":
-                # the IMU emulator has sent every frame up to sim_t (they were queued before this
-                # ack): the bench clock for the wire watchdog while the CAN stream is silent
-                if sim_t >= 0.0:
-                    self.imu_clock_s = max(self.imu_clock_s, sim_t)
-                    if not self.can_pending():
-                        nc.on_clock(nc.start_gps_s + sim_t)
+            if node == "imu_can":  # realtime mode: no IMU ack (the lockstep ones: _imu_ack)
                 return None
             if sim_t >= 0.0 and sim_t > self._through.get(node, -1.0):
                 self._through[node] = sim_t
@@ -271,13 +372,14 @@ class LiveNode:
                 reached = newest is not None and final is not None and (
                     newest - start >= final - half_dt)
                 quiet = time.monotonic() - loop.last_can_wall > 3.0
-                if (reached and loop.q.empty()) or quiet:
+                if (reached and loop.q.empty() and not loop.holding) or quiet:
                     return
 
     def shutdown(self) -> dict:
         """Drain, ack the final time, write the report, close everything; the report."""
         loop, nc = self.loop, self.nc
         loop.stop_event.set()
+        loop.flush_held()
         nc.finish()
         newest = nc.horizon.newest_imu_s
         if newest is not None:
@@ -288,6 +390,7 @@ class LiveNode:
         rep["wires"]["can"]["bus"] = can_bus_stats(self.bus)  # receive buffer, kernel drops
         rep["queue_dropped"] = dict(loop.dropped)
         rep["item_errors"] = dict(loop.item_errors)
+        rep["imu_ack_merge"] = dict(loop.hold)
         rep["partition_dropped"] = {"gate": loop.partition.dropped, **nc.partition_dropped}
         rep["node_faults"] = self.board.report()
         rep["acks_refused"] = dict(self.acks_refused)
