@@ -109,6 +109,11 @@ class _Writer:
 # the largest lead of the bench clock over IMU samples still to come whose slots stay open: the
 # longest CAN delay the fault catalogue accepts (archytas.contracts.faults.CAN_MAX_DELAY_S)
 MAX_CLOCK_LEAD_S = 10.0
+# a tick this close below a slot boundary counts in the next slot: sim times reach here as GPS
+# seconds minus the scenario start (~1.4e9 s, whose ulp is 2.4e-7 s), and the IMU's ack times on
+# the 20 ms grid would otherwise land in the slot before theirs, one slot in three lost while the
+# acks are the clock
+SLOT_EPS_S = 1e-6
 
 
 class _Slots:
@@ -134,7 +139,7 @@ class _Slots:
 
     def take(self, t_s: float, clock: bool = False) -> bool:
         """True (and the slot taken) when the slot of ``t_s`` has not been sent yet."""
-        slot = math.floor(t_s * self.rate_hz + 1e-6)
+        slot = math.floor((t_s + SLOT_EPS_S) * self.rate_hz)
         last, holes = self.last, self.holes
         if last is None or slot > last:
             if not clock:
@@ -158,7 +163,7 @@ class _Slots:
         k = self.last + 1 if self.last is not None else -math.inf
         if self.holes:
             k = min(k, min(self.holes))
-        return (k - 1e-6) / self.rate_hz - 1e-9
+        return k / self.rate_hz - SLOT_EPS_S - 1e-9
 
 
 def _value(x):
