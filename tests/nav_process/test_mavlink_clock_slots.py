@@ -22,6 +22,7 @@ os.environ.setdefault("MAVLINK20", "1")  # the listener speaks MAVLink 2 (pymavl
 from pymavlink import mavutil  # noqa: E402
 
 from nav_computer.core import NavComputer  # noqa: E402
+from nav_computer.live import LiveLoop  # noqa: E402
 from nav_computer.output import TangentPlane  # noqa: E402
 from tests.helpers.nav_wiresim import FakeEstimator, WireSim, scenario  # noqa: E402
 
@@ -39,7 +40,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _bench_stream(sc):
+def _bench_stream(sc, delay_s: float = DELAY_S):
     """(bench s, order, wire, payload) of the wires as the link shim sends them: a frame
     of a sample inside FAULT at its sample time + DELAY_S, never before a frame sent before it
     (archytas/faults/can_link.py's FIFO); GNSS at its own time."""
@@ -49,7 +50,7 @@ def _bench_stream(sc):
         rel = t - sim.t0
         bench = rel
         if wire == "can":
-            bench = max(rel + (DELAY_S if FAULT[0] <= rel < FAULT[1] else 0.0), fifo)
+            bench = max(rel + (delay_s if FAULT[0] <= rel < FAULT[1] else 0.0), fifo)
             fifo = bench
         out.append((bench, 0, wire, payload))
     return out
@@ -66,7 +67,10 @@ def _with_acks(stream, lag_s):
     return sorted(stream + acks, key=lambda e: (e[0], e[1]))
 
 
-def _run(tmp_path, events) -> dict[str, list[int]]:
+def _run(tmp_path, events, live: bool = False) -> dict[str, list[int]]:
+    """What a GCS receives when ``events`` reach one NavComputer: directly (``live`` False: each
+    ack an ``on_clock``), or through a lockstep ``LiveLoop`` (``live``: queued in chunks of 0.1 s
+    of bench time, so frames are pending when an ack is taken, then processed)."""
     sc = scenario()
     port = _free_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
@@ -74,6 +78,7 @@ def _run(tmp_path, events) -> dict[str, list[int]]:
     nc = NavComputer(sc, "fake", tmp_path, estimator=FakeEstimator(pl.origin_ecef_m, pl.r_enu_ecef),
                      mavlink_endpoints=[f"udpout:127.0.0.1:{port}"], mavlink_allow_unsigned=True)
     got: dict[str, list[int]] = {"GLOBAL_POSITION_INT": [], "ESTIMATOR_STATUS": []}
+    loop = LiveLoop(nc, object(), gnss_sources=("gps_receiver", "reference_station"))
 
     def drain(timeout: float) -> None:
         while (m := gcs.recv_match(blocking=timeout > 0, timeout=timeout or None)) is not None:
@@ -82,7 +87,22 @@ def _run(tmp_path, events) -> dict[str, list[int]]:
                                          or round(m.time_usec / 1000))
 
     try:
-        for i, (_, _, wire, payload) in enumerate(events):
+        if live:
+            chunk = 0
+            for bench, _, wire, payload in events:
+                if int(bench / 0.1) != chunk:
+                    chunk = int(bench / 0.1)
+                    while loop.q.qsize():
+                        loop.step(timeout=0.0)
+                    drain(0.0)
+                if wire == "can":
+                    loop.can_enqueued += 1  # as the CAN reader thread counts it
+                loop.enqueue(wire, ("imu_can", payload) if wire == "ack" else payload)
+            while loop.q.qsize():
+                loop.step(timeout=0.0)
+            loop.flush_held()
+            assert loop.hold["released_by_timeout"] == 0
+        for i, (_, _, wire, payload) in enumerate(events if not live else ()):
             if wire == "can":
                 nc.on_can(payload)
             elif wire == "ubx":
@@ -134,3 +154,33 @@ def test_rates_in_a_delayed_window_do_not_depend_on_the_ack_interleaving(tmp_pat
             name, len(pos), round(n * POS_HZ))
         assert est == list(range(round(WINDOW[0] * EST_HZ), round(WINDOW[1] * EST_HZ))), (
             name, len(est), round(n * EST_HZ))
+
+
+SILENCE = (3.0, 4.0)  # sim s: no CAN frame (the catalogue's off / bus_off / intermittent)
+
+
+def test_rates_in_a_can_silence_do_not_depend_on_ack_lateness_in_the_live_loop(tmp_path):
+    """GIVEN 1 s without CAN frames, the acks arriving in the bench order or up to 0.45 s late
+    (seeded bursts, as measured), WHEN they go through the lockstep LiveLoop, THEN the GCS gets
+    the same slots: the frame after the silence waits for the IMU's ack of its time, so every ack
+    of the silence ticks MAVLink first.  Reference count: every 20 ms slot of the window but the
+    silence's first one (its ack is within 1.5 sample intervals of the last sample: not yet
+    sparse, core.on_clock); every ESTIMATOR_STATUS slot (the next ack, 20 ms on, fills it)."""
+    stream = [e for e in _bench_stream(scenario(), delay_s=0.0)
+              if not (e[2] == "can" and SILENCE[0] <= e[0] < SILENCE[1])]
+    rng = np.random.default_rng(20261218)
+    burst = {k: float(rng.uniform(0.0, 0.45)) for k in range(int(DURATION_S / 0.25) + 1)}
+    res = {}
+    for name, lag in {"exact": lambda t: 0.0, "late": lambda t: burst[int(t / 0.25)]}.items():
+        d = tmp_path / name
+        d.mkdir()
+        got = _run(d, _with_acks(stream, lag), live=True)
+        res[name] = (_slots(got["GLOBAL_POSITION_INT"], POS_HZ),
+                     _slots(got["ESTIMATOR_STATUS"], EST_HZ))
+    first_silent = round(SILENCE[0] * POS_HZ)
+    want_pos = [k for k in range(round(WINDOW[0] * POS_HZ), round(WINDOW[1] * POS_HZ))
+                if k != first_silent]
+    want_est = list(range(round(WINDOW[0] * EST_HZ), round(WINDOW[1] * EST_HZ)))
+    for name, (pos, est) in res.items():
+        assert pos == want_pos, (name, sorted(set(want_pos) - set(pos)), len(pos))
+        assert est == want_est, (name, sorted(set(want_est) - set(est)))
