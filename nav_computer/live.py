@@ -29,8 +29,11 @@ NODE = "nav_computer"
 
 QUEUE_MAX = 100_000
 # lockstep: a CAN frame after a gap in the IMU stream waits at most this long (wall s) for the
-# IMU's ack of its time (an IMU that stopped acking: the end of the run, a dead emulator)
-HOLD_MAX_WALL_S = 0.5
+# IMU's ack of its time, which the IMU sends at most one ack period (20 ms sim) after the frame
+# (measured: every hold of the CAN catalogue run released by its ack).  Past it (an IMU that
+# stopped acking) the frame goes on, counted ``released_by_timeout``, and no frame is held again
+# until the next ack
+HOLD_MAX_WALL_S = 2.0
 
 
 class LiveLoop:
