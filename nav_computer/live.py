@@ -5,7 +5,9 @@ Zenoh client subscribed to ``keys.ROVER_UBX`` and ``keys.BASE_RTCM3`` (never ``k
 one processing loop owns every piece of state (bench/bench_nav_latency.py drives the same class:
 IMU-to-MAVLink latency p50 ~0.6 ms, p99 ~3 ms).  Lockstep: acks the sim time of the newest IMU
 sample processed (GPS s - scenario start); exits when the flight node said Done and the final
-time has been processed.
+time has been processed.  In lockstep the IMU's acks (its clock while CAN is silent) are merged
+into the CAN stream in the IMU's own order (``LiveLoop._imu_ack``; bench_nav_latency runs without
+lockstep: a frame is held only after a gap in the IMU stream, never in a steady stream).
 """
 
 from __future__ import annotations

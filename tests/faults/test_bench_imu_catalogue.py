@@ -85,6 +85,10 @@ def _bounded(run_dir, t0, t1, margin=MARGIN_M):
 
 
 def _rates_ok(tl, t0, t1, pos_hz=45.0, est_hz=4.5):
+    """The rates of docs/faults.md section 4 (GLOBAL_POSITION_INT 45 Hz, ESTIMATOR_STATUS 4.5 Hz,
+    SYS_STATUS 0.9 Hz less one) unless the caller states its own.  Device run, measured 2026-12:
+    50.0 Hz / 5.0 Hz in every window (the CAN stream is untouched by device faults), SYS_STATUS
+    at least its 1 Hz slots (one per sim second of the window) + the status bursts."""
     assert tl.rate_hz("GLOBAL_POSITION_INT", t0,
                       t1) >= pos_hz, tl.rate_hz("GLOBAL_POSITION_INT", t0, t1)
     assert tl.rate_hz("ESTIMATOR_STATUS", t0, t1) >= est_hz, tl.rate_hz("ESTIMATOR_STATUS", t0, t1)
@@ -263,7 +267,28 @@ def test_bias_step_learned_flagged_by_innovations_and_bounded(device_run, name, 
 # ------------------------------------------------------------------------------ CAN-link faults
 
 SILENT = ("intermittent", "babbling_starve", "off_all", "bus_off")
-RATE_SHORT = ("frame_loss_bursts", "slow", "delayed_can_bus", "delayed_imu_can")
+# GLOBAL_POSITION_INT in each CAN fault's window (fault + recovery), measured: the same count in
+# every run (the rates no longer depend on how the IMU's lockstep acks interleave with the CAN
+# frames: LiveLoop merges them in the IMU's order, a bench-clock tick takes only its own slot;
+# tests/nav_process/test_mavlink_clock_slots.py), 2026-12 on 2 identical runs:
+#   50.0 Hz (every 20 ms slot): jitter, reordering, delayed x2, babbling, counter_reset
+#   49.73-49.94 (one slot per silence: its first ack is within 1.5 sample intervals of the
+#   last sample, not yet "sparse"): intermittent 547/550, babbling_starve 499/500, off_all
+#   599/600, bus_off 849/850
+#   48.88 / 48.12 / 48.88 (slots whose every sample was lost): frame loss 10 % 391/400, bursts
+#   385/400, corruption 391/400
+#   43.33 (40 Hz for the 6 s of the fault: the slot between two 25 ms samples holds none, and
+#   its ack is not 1.5 intervals past a sample): slow 390/450
+# Bound = the measured rate - 1 Hz (8-15 messages of the window: slots whose samples the kernel
+# could drop from the nav computer's CAN socket under load, counted in its report's can.bus;
+# none in the measured runs).  ESTIMATOR_STATUS: 5.0 Hz measured in every window, bound 4.5.
+CAN_POS_HZ = {"frame_loss_10pct": 48.88, "frame_loss_bursts": 48.12, "corruption": 48.88,
+              "jitter": 50.0, "reordering": 50.0, "delayed_can_bus": 50.0,
+              "delayed_imu_can": 50.0, "intermittent": 49.73, "slow": 43.33, "babbling": 50.0,
+              "babbling_starve": 49.9, "counter_reset": 50.0, "off_all": 49.92, "bus_off": 49.94}
+CAN_POS_MARGIN_HZ = 1.0
+
+
 def _event_t(nav, text, after):
     """Sim time of the nav computer's own event (the tlog time of a STATUSTEXT emitted right
     after a gap is the next timed message's, which can be a NAMED_VALUE_INT of the horizon)."""
@@ -274,15 +299,16 @@ def _event_t(nav, text, after):
 def test_can_run_survives_and_mavlink_keeps_its_rates(can_run):
     run_dir, _, nav, tl = can_run
     assert nav["nav_rows"] > 0
+    assert set(CAN_POS_HZ) == {n for n, *_ in S.CAN}
     for name, _, _, t0, d, _, rec in S.CAN:
         # during CAN silence the IMU's 50 Hz lockstep ack (or the babbler's frame times) is the
-        # clock; KNOWN SHORTFALL (measured 37.8-44.9 Hz): bursts of loss, a slow (40 Hz) or a
-        # late IMU -- the ack clock ticks MAVLink only when no CAN frame is pending
-        # (delayed 0.5 s, the DELAY shortfall of docs/faults.md 4.6: measured 32.8-38 Hz position,
-        # 4.3-4.4 Hz ESTIMATOR_STATUS; stated bounds 30 / 4.0)
-        short = name in RATE_SHORT
-        pos = 30.0 if name.startswith("delayed") else 35.0 if short else 45.0
-        _rates_ok(tl, t0, t0 + d + rec, pos, 4.0 if short else 4.5)
+        # clock; with a delayed link (0.5 s) every slot still gets its sample, late: 50 Hz
+        # (before: 29.7-38 Hz, the clock's ticks took the slots of the samples still to come)
+        _rates_ok(tl, t0, t0 + d + rec, CAN_POS_HZ[name] - CAN_POS_MARGIN_HZ, 4.5)
+    # every frame held for the IMU's ack got it (a timeout would leave that gap's clock ticks
+    # to the wall clock: the counts above would no longer be the measured ones)
+    merge = nav["imu_ack_merge"]
+    assert merge.get("held", 0) > 0 and merge.get("released_by_timeout", 0) == 0, merge
 
 
 @pytest.mark.parametrize("name", ["frame_loss_10pct", "frame_loss_bursts", "corruption", "jitter",

@@ -114,6 +114,7 @@ def _run(tmp_path, events, live: bool = False) -> dict[str, list[int]]:
             if i % 100 == 0:  # read as it goes: the socket buffer holds ~270 datagrams
                 drain(0.0)
         drain(0.3)
+        assert nc.mav is not None
         sent = dict(nc.mav.counts)
     finally:
         nc.close()
