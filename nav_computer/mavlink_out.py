@@ -111,8 +111,8 @@ class _Writer:
 MAX_CLOCK_LEAD_S = 10.0
 # a tick this close below a slot boundary counts in the next slot: sim times reach here as GPS
 # seconds minus the scenario start (~1.4e9 s, whose ulp is 2.4e-7 s), and the IMU's ack times on
-# the 20 ms grid would otherwise land in the slot before theirs, one slot in three lost while the
-# acks are the clock
+# the 20 ms grid would otherwise land in the slot before theirs (up to one slot in three lost
+# while the acks are the clock)
 SLOT_EPS_S = 1e-6
 
 
