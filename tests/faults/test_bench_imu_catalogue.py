@@ -270,7 +270,7 @@ SILENT = ("intermittent", "babbling_starve", "off_all", "bus_off")
 # GLOBAL_POSITION_INT in each CAN fault's window (fault + recovery), measured: the same count in
 # every run (the rates no longer depend on how the IMU's lockstep acks interleave with the CAN
 # frames: LiveLoop merges them in the IMU's order, a bench-clock tick takes only its own slot;
-# tests/nav_process/test_mavlink_clock_slots.py), 2026-12 on 2 identical runs:
+# tests/nav_process/test_mavlink_clock_slots.py), 2026-12 in 3 runs, identical:
 #   50.0 Hz (every 20 ms slot): jitter, reordering, delayed x2, babbling, counter_reset
 #   49.73-49.94 (one slot per silence: its first ack is within 1.5 sample intervals of the
 #   last sample, not yet "sparse"): intermittent 547/550, babbling_starve 499/500, off_all
