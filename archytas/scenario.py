@@ -35,6 +35,7 @@ ENV_KEYS = {
     "duration_s": "ARCHYTAS_DURATION_S",
     "mode": "ARCHYTAS_MODE",
     "gnss.profile": "ARCHYTAS_PROFILE",
+    "reference_station.observations": "ARCHYTAS_BASE_OBSERVATIONS",
     "imu.grade": "ARCHYTAS_IMU_GRADE",
     "nav.estimator": "ARCHYTAS_ESTIMATOR",
     "gnss_bridge.enabled": "ARCHYTAS_GNSS_BRIDGE",
@@ -60,6 +61,18 @@ class Site:
     @property
     def lon_rad(self) -> float:
         return math.radians(self.lon_deg)
+
+
+BASE_OBSERVATIONS = ("1004", "msm4", "msm7")  # the station's observation message set
+
+
+@dataclass(frozen=True)
+class StationSite(Site):
+    """The reference station: its site and the RTCM 3 observation messages it sends
+    (``observations``: "1004" = 1005 + 1019 + 1004, the default; "msm4" / "msm7" = 1006 +
+    1033 + 1019 + 1074 / 1077; emulators.reference_station)."""
+
+    observations: str = "1004"
 
 
 @dataclass(frozen=True)
@@ -219,7 +232,7 @@ class Scenario:
     mode: str
     time: TimeSpec
     origin: Site  # tangent-plane origin
-    reference_station: Site
+    reference_station: StationSite
     aircraft: Aircraft
     flight_plan: FlightPlan
     gnss: Gnss
@@ -284,11 +297,17 @@ def _build(cls, d: dict, where: str, convert: dict | None = None):
         raise ConfigError(f"{where}: {exc}") from None
 
 
-def _site(d: dict, where: str) -> Site:
-    s = _build(Site, d, where)
+def _site(d: dict, where: str, cls: type = Site):
+    s = _build(cls, d, where)
     _number(s.lat_deg, f"{where}.lat_deg", -90, 90)
     _number(s.lon_deg, f"{where}.lon_deg", -180, 180)
     _number(s.alt_m, f"{where}.alt_m", -500, 20000)
+    return s
+
+
+def _station_site(d: dict) -> StationSite:
+    s = _site(d, "reference_station", StationSite)
+    _choice(s.observations, BASE_OBSERVATIONS, "reference_station.observations")
     return s
 
 
@@ -414,7 +433,7 @@ def parse_scenario(raw: dict, source: str = "<dict>") -> Scenario:
         mode=_choice(raw.get("mode", "fast"), MODES, "mode"),
         time=time_spec,
         origin=_site(_need(raw, "origin", where), "origin"),
-        reference_station=_site(_need(raw, "reference_station", where), "reference_station"),
+        reference_station=_station_site(_need(raw, "reference_station", where)),
         aircraft=ac,
         flight_plan=fp,
         gnss=gnss,
@@ -483,6 +502,10 @@ def apply_overrides(sc: Scenario, flags: dict[str, Any] | None = None,
         elif key == "gnss.profile":
             sc = replace(sc, gnss=replace(sc.gnss, profile=_choice(v, GNSS_PROFILES,
                                                                    "gnss.profile")))
+        elif key == "reference_station.observations":
+            sc = replace(sc, reference_station=replace(
+                sc.reference_station, observations=_choice(
+                    v, BASE_OBSERVATIONS, "reference_station.observations")))
         elif key == "imu.grade":
             sc = replace(sc, imu=replace(sc.imu, grade=_choice(v, IMU_GRADES, "imu.grade")))
         elif key == "nav.estimator":

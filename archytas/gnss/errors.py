@@ -146,6 +146,7 @@ STREAM_IONO_SHAPE = 8
 STREAM_IONO_GRAD = 9
 STREAM_TROPO_N = 10
 ROLE_IDS = {"rover": 101, "reference": 202}
+SLOW_TAU_S = 1800.0  # processes this slow or slower go on the profile's slow grid
 
 
 class CommonErrors:
@@ -156,29 +157,52 @@ class CommonErrors:
         a = anchor_gps_s
         self.profile = p
         self.sa = GaussMarkov(CounterNormals(seed, STREAM_SA), p.sa_sigma_m, p.sa_tau_s, a)
-        eph_h = 1.0 if p.eph_tau_s > 0 else 0.1
+        # the slow processes (tau of 30 min and more) on a grid of p.slow_grid_s, linearly
+        # interpolated: the same sigma and correlation at the grid, and smooth within a few
+        # seconds as the real atmosphere, orbits and clocks are (profiles.py); 1 s in the seed
+        slow = p.slow_grid_s
+
+        def grid(tau_s: float) -> float:
+            if tau_s <= 0:
+                return 0.1
+            return slow if tau_s >= SLOW_TAU_S else 1.0
+
+        eph_h = grid(p.eph_tau_s)
         self.eph = [
             GaussMarkov(CounterNormals(seed, STREAM_EPH_R), p.eph_radial_sigma_m, p.eph_tau_s, a, eph_h),
             GaussMarkov(CounterNormals(seed, STREAM_EPH_A), p.eph_along_sigma_m, p.eph_tau_s, a, eph_h),
             GaussMarkov(CounterNormals(seed, STREAM_EPH_C), p.eph_cross_sigma_m, p.eph_tau_s, a, eph_h),
         ]
-        iono_h = 1.0 if p.iono_random_tau_s > 0 else 0.1
-        tropo_h = 1.0 if p.tropo_random_tau_s > 0 else 0.1
         self.iono = GaussMarkov(CounterNormals(seed, STREAM_IONO), p.iono_random_frac,
-                                p.iono_random_tau_s, a, iono_h)
+                                p.iono_random_tau_s, a, grid(p.iono_random_tau_s))
         self.tropo = GaussMarkov(CounterNormals(seed, STREAM_TROPO), p.tropo_random_frac,
-                                 p.tropo_random_tau_s, a, tropo_h)
+                                 p.tropo_random_tau_s, a, grid(p.tropo_random_tau_s))
         self.satclk = GaussMarkov(CounterNormals(seed, STREAM_SATCLK), p.satclk_sigma_m,
-                                  p.satclk_tau_s, a)
+                                  p.satclk_tau_s, a, grid(p.satclk_tau_s) if slow != 1.0 else 1.0)
         # modern-profile processes (absent, hence never drawn, in the thesis profile)
         self.iono_shape = (GaussMarkov(CounterNormals(seed, STREAM_IONO_SHAPE), p.iono_shape_frac,
-                                       p.iono_shape_tau_s, a) if p.iono_shape_frac > 0 else None)
+                                       p.iono_shape_tau_s, a, grid(p.iono_shape_tau_s))
+                           if p.iono_shape_frac > 0 else None)
         self.iono_grad = (GaussMarkov(CounterNormals(seed, STREAM_IONO_GRAD),
-                                      p.iono_gradient_sigma_m_per_m, p.iono_gradient_tau_s, a)
+                                      p.iono_gradient_sigma_m_per_m, p.iono_gradient_tau_s, a,
+                                      grid(p.iono_gradient_tau_s))
                           if p.iono_gradient_sigma_m_per_m > 0 else None)
         self.tropo_n = (GaussMarkov(CounterNormals(seed, STREAM_TROPO_N), p.tropo_refractivity_sigma,
-                                    p.tropo_refractivity_tau_s, a)
+                                    p.tropo_refractivity_tau_s, a, grid(p.tropo_refractivity_tau_s))
                         if p.tropo_refractivity_sigma > 0 else None)
+
+    def iono_factor_rate(self, prn: np.ndarray, t: float) -> np.ndarray:
+        """d/dt of (1 + scale + shape), per satellite (1/s): the carrier's ionospheric rate over
+        the broadcast delay, for a Doppler consistent with the phase."""
+        r = np.full(len(prn), float(self.iono.rate(t)[0]))
+        if self.iono_shape is not None:
+            r = r + self.iono_shape.rate(t)[prn]
+        return r
+
+    def satclk_rate_mps(self, prn: np.ndarray, t: float) -> np.ndarray:
+        if self.profile.satclk_sigma_m <= 0:
+            return np.zeros(len(prn))
+        return self.satclk.rate(t)[prn]
 
     def sa_m(self, prn: np.ndarray, t: float, on: bool | None = None) -> np.ndarray:
         """SA range error per PRN; ``on`` overrides the profile (sa_toggle fault).  The process

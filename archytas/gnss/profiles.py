@@ -13,11 +13,15 @@ This table is the single home of the error models' parameters and their sources
 | SA | 5 m sigma, Gauss-Markov tau 180 s, per satellite | off (switched off 2 May 2000) | II.D.2, III.A.4 |
 | ephemeris | 0.5 m radial, 3.5 m along/cross (2-sigma), white | 0.1 m radial, 0.6 m along/cross (2-sigma), GM 2 h | II.D.4 |
 | satellite clock residual | none (SA dithers the clock) | 0.3 m sigma, GM 2 h | -- |
+| smoothness of the slow processes | GM on a 1 s grid (its 1 s steps are sigma sqrt(2 s / tau): 5 cm of ionosphere per second at tau 1 h) | the processes with tau >= 30 min on a 30 s grid, linearly interpolated: the same sigma and correlation at >= 30 s, a rate constant over 30 s (a few mm/s); the carrier and the Doppler see a smooth atmosphere | quiet-time rate-of-TEC noise is ~0.01 TECU (1.6 mm of L1 delay) at 1 s, far below the 1 s steps of a rough GM (engineering choice of 30 s, within the minutes over which TEC rate is correlated) |
 | receiver clock | crystal S1 = 4e-19 s, S2 = 1.58e-18 1/s, starts at 0 | TCXO, random initial bias (+-0.5 ms) and frequency (+-0.5 ppm) | II.D.3, eq. 2.26-2.30, Table 2.1 |
 | code noise | 1.5 m sigma, white (calibrated to Table 3.1; the text says 7.5 m, see below) | DLL thermal jitter at the true C/N0: sigma = lambda_c sqrt(B_L D / (2 c/n0) (1 + 2 / (T c/n0 (2 - D)))), B_L 0.5 Hz, D 0.1 chip, T 20 ms (0.26 m at 45 dB-Hz), white | II.D.6; Kaplan & Hegarty, Understanding GPS 2nd ed. ch. 5 (DLL thermal noise, Betz & Kolodziejski 2000, noncoherent early-minus-late power) |
 | carrier noise | 3 mm white | PLL thermal jitter: sigma = lambda / (2 pi) sqrt(B_P / c/n0 (1 + 1 / (2 T c/n0))), B_P 15 Hz, T 20 ms (0.7 mm at 45 dB-Hz) | Kaplan & Hegarty ch. 5 (PLL thermal noise) |
 | prStdev / cpStdev (RXM-RAWX) | from the profile's constant sigma | per measurement: the same DLL / PLL formulas at the *measured* C/N0 (true + 0.7 dB jitter), no multipath; prStdev 0.01 m 2^n, cpStdev 0.004 cycles n, the smallest n not below the estimate | u-blox M8 Receiver Description (UBX-13003221), RXM-RAWX |
 | multipath, rover | none (seed II.D.5 explains why) | airborne: sigma = 0.13 + 0.53 exp(-el / 10 deg) m, GM tau 100 s; carrier 1 % | RTCA DO-229 Appendix J (airborne multipath of the 100 s smoothed code); tau = the 100 s smoothing time the curve assumes (engineering choice) |
+| carrier slips | none | per tracked satellite 1e-4 /s, x10 below 35 dB-Hz; of the slips, a half cycle (+-1/2) 20 % (40 % below 35 dB-Hz), 1-5 whole cycles 30 %, the rest loss of lock (a new ambiguity); every slip restarts the lock time (RXM-RAWX locktime, RTCM DF013/DF402/DF407) | engineering choice: a Costas loop is stable every half cycle, so a slip it survives is a multiple of 1/2 cycle, more often single half cycles at low loop SNR (Kaplan & Hegarty ch. 5, Costas discriminator) |
+| half-cycle ambiguity | none (halfCyc valid after 500 ms) | at lock the Costas loop sits on either half cycle (1/2 each); resolved at the first navigation preamble: the first subframe start (whole 6 s of GPS time) after bit synchronisation (1 s), plus TLM and HOW words (2 x 0.6 s) for parity: 2.2-8.2 s after lock; then halfCyc = 1, subHalfCyc = 1 if half a cycle was subtracted; also after a half-cycle slip | IS-GPS-200 (6 s subframes, 30-bit words at 50 bit/s, TLM preamble); u-blox M8 interface description (RXM-RAWX trkStat halfCyc / subHalfCyc); bit sync 1 s: Kaplan & Hegarty ch. 5 histogram method (engineering choice) |
+| phase wind-up | none | Wu et al. (1993) eq. 7-9, continuous per satellite: satellite nominal yaw attitude (Sun from Montenbruck & Gill 2000 §3.3.2), rover antenna along the truth attitude, station antenna fixed north/west | Wu, Wu, Hajj, Bertiger & Lichten (1993), manuscripta geodaetica 18 |
 | multipath, reference station | none | ground: sigma = a0 + a1 exp(-el / el0), a0 0.20 m, a1 0.42 m, el0 15.5 deg (0.50 m at 5 deg, 0.20 m at zenith), GM tau 300 s; carrier 1 % | DO-245A / GAD curve shape (el0 of GAD B), amplitudes for a single-antenna code-DGPS station; tau: static-antenna multipath repeats with the satellite geometry over minutes |
 
 Random variations of the atmosphere: the seed's Simulink draws them white at every step (gain
@@ -109,6 +113,9 @@ class GnssProfile:
     # satellite clock residual after the broadcast polynomial
     satclk_sigma_m: float = 0.0
     satclk_tau_s: float = 7200.0
+    # grid of the slow error processes (tau >= 30 min: atmosphere, ephemeris, satellite clock),
+    # linearly interpolated between grid points
+    slow_grid_s: float = 1.0
     # receiver clock (seed eq. 2.26-2.30)
     clock_on: bool = True
     clock_standard: str = "crystal"
@@ -145,8 +152,23 @@ class GnssProfile:
     cn0_horizon_drop_db: float = 16.0
     cn0_sigma_db: float = 0.7
     # tracking
-    slip_rate_per_s: float = 0.0  # random cycle slips (x10 below 35 dB-Hz)
+    slip_rate_per_s: float = 0.0  # random cycle slips (x slip_weak_factor below slip_weak_cn0)
     ms_clock_jumps: bool = True  # u-blox style: keep |bias| <= 0.5 ms by 1 ms jumps (clkReset)
+    slip_weak_cn0_dbhz: float = 35.0
+    slip_weak_factor: float = 10.0
+    # what a slip is (the rest of the slips are losses of lock: a new ambiguity); modern only
+    slip_half_frac: float = 0.0  # +-1/2 cycle (Costas loop), strong signal
+    slip_half_frac_weak: float = 0.0  # below slip_weak_cn0_dbhz
+    slip_small_frac: float = 0.0  # +-1 .. slip_small_max_cycles whole cycles, lock kept
+    slip_small_max_cycles: int = 5
+    # Costas half-cycle ambiguity until the navigation-message preamble (False: the seed's
+    # "halfCyc valid after 500 ms of lock", no half-cycle offset)
+    half_cycle_model: bool = False
+    bit_sync_s: float = 1.0  # bit synchronisation after lock
+    nav_word_s: float = 0.6  # one 30-bit navigation word at 50 bit/s (IS-GPS-200)
+    subframe_s: float = 6.0  # subframes start at whole 6 s of GPS time (IS-GPS-200)
+    # carrier-phase wind-up of the RHCP signal (Wu et al. 1993)
+    windup_on: bool = False
 
 
 THESIS_1994 = GnssProfile(name="thesis-1994")
@@ -169,6 +191,7 @@ MODERN = GnssProfile(
     eph_cross_sigma_m=0.3,
     eph_tau_s=7200.0,
     satclk_sigma_m=0.3,
+    slow_grid_s=30.0,
     clock_standard="tcxo",
     clock_init_bias_max_s=0.5e-3,
     clock_init_drift_max=0.5e-6,
@@ -181,6 +204,11 @@ MODERN = GnssProfile(
     mp_code_m=0.8,
     mp_model="do229",
     slip_rate_per_s=1e-4,
+    slip_half_frac=0.2,
+    slip_half_frac_weak=0.4,
+    slip_small_frac=0.3,
+    half_cycle_model=True,
+    windup_on=True,
 )
 
 PROFILES = {p.name: p for p in (THESIS_1994, MODERN)}

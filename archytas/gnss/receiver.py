@@ -25,7 +25,26 @@ true C/N0, ``archytas.gnss.tracking``; each Measurement carries the sigma the re
 estimates from its measured C/N0, for RXM-RAWX prStdev / cpStdev); b_r: the receiver clock (eq. 2.26), kept within +-0.5 ms by 1 ms jumps (u-blox style,
 flagged ``clk_reset``; the carrier phase jumps by exactly 1 575 420 cycles, the pseudorange by
 c * 1 ms); N: an integer ambiguity per satellite, drawn at lock and redrawn after every loss of
-lock (cycle slip).  The measurement time tag is the receiver clock's reading, t + b_r.
+lock.  The measurement time tag is the receiver clock's reading, t + b_r.
+
+Carrier tracking as a receiver reports it (modern profile; profiles.py has the parameters and
+their sources).  The phase is in cycles with the pseudorange's sign (it grows with the range;
+Doppler = -d(phase)/dt, positive when the satellite approaches), the ionosphere advancing it
+where it delays the code, carrier multipath a fraction of the code's, PLL jitter from the true
+C/N0, plus
+
+    cp += W + (h - s) / 2
+
+W: the phase wind-up (Wu et al. 1993, ``archytas.gnss.windup``), from the truth attitude at the
+rover and a fixed antenna at the station; h in {0, 1}: the half cycle the Costas loop locked on
+(drawn at lock, toggled by a half-cycle slip); s: the half cycle the receiver subtracts, 0 at
+lock, set to h whenever the navigation-message preamble resolves it (``half_cyc`` = RXM-RAWX
+halfCyc "half cycle valid", ``sub_half_cyc`` = subHalfCyc "half cycle subtracted from phase"),
+kept through a half-cycle slip until the next preamble.  Slips (rate from C/N0): half a cycle (then the
+half-cycle ambiguity is open again until the next preamble), 1 to a few whole cycles, or a loss
+of lock (a new N and h); each restarts the lock time (``locktime_ms``), which is what a
+post-processing engine (RTKLIB's ``decode_rxmrawx``: lock time decreasing, halfCyc clear or
+subHalfCyc changed) turns into its loss-of-lock indicator.
 
 The receiver's own fix (NAV-PVT) is an iterated least-squares solution of eq. 2.16 on the
 broadcast (quantized) ephemeris, with the broadcast ionosphere model and Black's troposphere
@@ -87,6 +106,7 @@ from archytas.gnss.fault_model import MULTIPATH_CARRIER_FRAC, NO_FAULTS, Receive
 from archytas.gnss.geometry import NAN_DOP, Dop, dop, elevation_azimuth
 from archytas.gnss.profiles import GnssProfile, clock_spectral_densities, get_profile
 from archytas.gnss.tracking import dll_sigma_m, pll_sigma_m
+from archytas.gnss.windup import PhaseWindup
 
 MS_CYCLES = 1_575_420  # carrier cycles of L1 in 1 ms
 
@@ -101,8 +121,9 @@ class Measurement:
     locktime_ms: int
     elevation_rad: float
     azimuth_rad: float
-    half_cyc: bool = True
+    half_cyc: bool = True  # RXM-RAWX trkStat halfCyc: the half-cycle ambiguity is resolved
     cp_valid: bool = True
+    sub_half_cyc: bool = False  # trkStat subHalfCyc: half a cycle was subtracted from the phase
     pr_sigma_m: float = float("nan")  # the receiver's own estimate (RXM-RAWX prStdev)
     cp_sigma_cycles: float = float("nan")  # (RXM-RAWX cpStdev)
 
@@ -160,6 +181,9 @@ class ReceiverEpoch:
 class _Track:
     ambiguity: int
     lock_start_s: float
+    half: int = 0  # the Costas loop's half cycle (0/1): the raw phase carries + half / 2
+    sub: int = 0  # the half cycle the receiver subtracts (subHalfCyc), set at each resolution
+    half_resolved_s: float = -math.inf  # when the preamble resolves the half cycle (halfCyc)
 
 
 class Receiver:
@@ -205,6 +229,10 @@ class Receiver:
         self.field_origin_deg = field_origin_deg
         self.tracks: dict[int, _Track] = {}
         self.slips = 0
+        self.slips_by_kind: dict[str, int] = {"half": 0, "cycles": 0, "loss": 0}
+        # half cycles and slip kinds: a stream of their own, so that the seed's draws are kept
+        self._trk_rng = np.random.default_rng([self.seed, rid, 4])
+        self.windup = PhaseWindup() if p.windup_on else None
         self.clock_resets = 0
         self._last_t: float | None = None
         self._fix_pos = None
@@ -380,7 +408,16 @@ class Receiver:
         vsat = st.vel_ecef_mps[vis]
         rho_dot = np.einsum("ij,ij->i", vsat - vrx, los)
         sat_drift = st.clock_drift_sps[vis]
-        dop_hz = -(rho_dot + C_MPS * (bdot - sat_drift) + sa_dot) / L1_WAVELENGTH_M \
+        # the phase's rate: geometry, clocks, SA, and (modern) the slow processes the phase sees
+        # -- the ionosphere advancing it and the satellite clock residual (-d(phase)/dt)
+        slow_rate = np.zeros(n)
+        if p.slow_grid_s != 1.0:
+            slow_rate = -self.common.satclk_rate_mps(prn, t)
+            if p.iono_on and p.iono_shape_frac > 0:
+                k_ok = k_iono > p.iono_min_factor
+                slow_rate = slow_rate - np.where(
+                    k_ok, iono_nom * self.common.iono_factor_rate(prn, t), 0.0) * fx.iono_scale
+        dop_hz = -(rho_dot + C_MPS * (bdot - sat_drift) + sa_dot + slow_rate) / L1_WAVELENGTH_M \
             + p.doppler_sigma_hz * self.rng.standard_normal(n)
         fault_m = None
         if self.faults is not None and n:
@@ -395,29 +432,59 @@ class Receiver:
             f_rate = self.faults.sat_clock_rate_mps(prn)
             if f_rate.any():
                 dop_hz = dop_hz - f_rate / L1_WAVELENGTH_M
-        # tracking: ambiguities and lock times
+        # tracking: ambiguities, half cycles, slips and lock times
         dt = 0.0 if self._prev_t_for_slips is None else t - self._prev_t_for_slips
         self._prev_t_for_slips = t
+        wind = (self.windup.cycles(t, prn, st.pos_ecef_m[vis], rx, lat_rad, lon_rad, attitude_rad)
+                if self.windup is not None else np.zeros(n))
         seen = set()
         meas = []
         cp = np.empty(n)
         lock_ms = np.empty(n, dtype=int)
+        half_ok = np.ones(n, dtype=bool)
+        sub_half = np.zeros(n, dtype=bool)
         for j in range(n):
             k = int(prn[j])
             seen.add(k)
             tr = self.tracks.get(k)
             slip = False
             if tr is not None and p.slip_rate_per_s > 0 and dt > 0:
-                rate = p.slip_rate_per_s * (10.0 if cn0[j] < 35.0 else 1.0)
+                weak = cn0[j] < p.slip_weak_cn0_dbhz
+                rate = p.slip_rate_per_s * (p.slip_weak_factor if weak else 1.0)
                 slip = self.rng.random() < rate * dt
-            if tr is None or slip:
-                if slip:
-                    self.slips += 1
+            kind = "loss"
+            if slip:
+                self.slips += 1
+                kind = self._slip_kind(bool(cn0[j] < p.slip_weak_cn0_dbhz))
+                self.slips_by_kind[kind] += 1
+            if tr is None or kind == "loss" and slip:
                 amb = int(round((pr[j] - phase_m[j]) / L1_WAVELENGTH_M)) + int(self.rng.integers(-1000, 1001))
                 tr = _Track(amb, t)
+                if p.half_cycle_model:
+                    tr.half = int(self._trk_rng.integers(0, 2))
+                    tr.half_resolved_s = self._half_resolution_s(t)
                 self.tracks[k] = tr
-            cp[j] = phase_m[j] / L1_WAVELENGTH_M + tr.ambiguity  # a 1 ms clock jump is 1 575 420 cycles
+            elif slip and kind == "half":
+                h2 = 2 * tr.ambiguity + tr.half + (1 if self._trk_rng.random() < 0.5 else -1)
+                tr.ambiguity, tr.half = h2 // 2, h2 % 2
+                tr.lock_start_s = t
+                tr.half_resolved_s = self._half_resolution_s(t)
+            elif slip:  # whole cycles, lock kept
+                m_cyc = int(self._trk_rng.integers(1, p.slip_small_max_cycles + 1))
+                tr.ambiguity += m_cyc if self._trk_rng.random() < 0.5 else -m_cyc
+                tr.lock_start_s = t
             lock_ms[j] = int(round((t - tr.lock_start_s) * 1000.0))
+            if p.half_cycle_model:
+                half_ok[j] = t >= tr.half_resolved_s
+                if half_ok[j]:
+                    tr.sub = tr.half  # the preamble's polarity says which half cycle it is
+                sub_half[j] = tr.sub == 1  # kept through a half-cycle slip until re-resolved
+                offset = 0.5 * (tr.half - tr.sub)
+            else:
+                half_ok[j] = lock_ms[j] >= 500
+                offset = 0.0
+            # a 1 ms clock jump is 1 575 420 cycles
+            cp[j] = phase_m[j] / L1_WAVELENGTH_M + tr.ambiguity + offset + wind[j]
         for k in [k for k in self.tracks if k not in seen]:
             del self.tracks[k]  # loss of lock: a new ambiguity when it is reacquired
         if fx.off:
@@ -428,8 +495,9 @@ class Receiver:
             meas.append(Measurement(
                 prn=int(prn[j]), pr_m=float(pr[j]), cp_cycles=float(cp[j]), do_hz=float(dop_hz[j]),
                 cno_dbhz=float(cn0[j]), locktime_ms=int(lock_ms[j]), elevation_rad=float(el[j]),
-                azimuth_rad=float(az[j]), half_cyc=bool(lock_ms[j] >= 500),
-                pr_sigma_m=float(pr_sig[j]), cp_sigma_cycles=float(cp_sig[j])))
+                azimuth_rad=float(az[j]), half_cyc=bool(half_ok[j]),
+                pr_sigma_m=float(pr_sig[j]), cp_sigma_cycles=float(cp_sig[j]),
+                sub_half_cyc=bool(sub_half[j])))
         truth = MeasurementTruth(rng_m, satclk_m, np.full(n, clock_m), iono, tropo, sa, eph_m, mp,
                                  noise, st.pos_ecef_m[vis], fault_m)
         d = dop(u_enu) if n >= 4 else NAN_DOP
@@ -449,6 +517,27 @@ class Receiver:
                        clk_reset=False, sa_on=ep.sa_on, fault_kinds=ep.fault_kinds, stuck=True)
 
     _prev_t_for_slips: float | None = None
+
+    def _slip_kind(self, weak: bool) -> str:
+        """What a slip is: "half" (+-1/2 cycle), "cycles" (a few whole cycles) or "loss"."""
+        p = self.profile
+        f_half = p.slip_half_frac_weak if weak else p.slip_half_frac
+        if f_half == 0.0 and p.slip_small_frac == 0.0:
+            return "loss"  # the seed's slips: no draw (its streams untouched)
+        u = self._trk_rng.random()
+        if u < f_half:
+            return "half"
+        if u < f_half + p.slip_small_frac:
+            return "cycles"
+        return "loss"
+
+    def _half_resolution_s(self, t_lock_s: float) -> float:
+        """When the half-cycle ambiguity of a lock (or of a half-cycle slip) at t is resolved:
+        bit synchronisation, then the next subframe start (TLM preamble) and the TLM and HOW
+        words whose parity confirms it (IS-GPS-200; profiles.py)."""
+        p = self.profile
+        t_sync = t_lock_s + p.bit_sync_s
+        return math.ceil(t_sync / p.subframe_s) * p.subframe_s + 2.0 * p.nav_word_s
 
     # ------------------------------------------------------------------ own fix
 

@@ -132,7 +132,7 @@ class RoverUbxEncoder:
                 gnss_id=ubx.GNSS_ID_GPS, sv_id=m.prn, pr_m=m.pr_m, cp_cycles=m.cp_cycles,
                 do_hz=m.do_hz, cno_dbhz=int(round(m.cno_dbhz)),
                 locktime_ms=min(m.locktime_ms, 64500), pr_valid=True, cp_valid=m.cp_valid,
-                half_cyc=m.half_cyc,
+                half_cyc=m.half_cyc, sub_half_cyc=m.sub_half_cyc,
                 pr_std_idx=pr_std_index(m.pr_sigma_m) if math.isfinite(m.pr_sigma_m) else self._pr_std,
                 cp_std_idx=(cp_std_index(m.cp_sigma_cycles) if math.isfinite(m.cp_sigma_cycles)
                             else self._cp_std),
@@ -293,6 +293,7 @@ class RoverEmulator:
             "mean_pdop": float(np.mean(self.pdops)) if self.pdops else None,
             "clock_resets": self.rx.clock_resets,
             "cycle_slips": self.rx.slips,
+            "cycle_slips_by_kind": dict(self.rx.slips_by_kind),
             "profile": sc.gnss.profile,
             "rate_hz": sc.gnss.rate_hz,
             "link": dict(self.pub.stats),

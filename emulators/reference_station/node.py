@@ -16,6 +16,15 @@ resolution).  The epoch tagged T is measured at true GPS time T - b, b the stati
 satellites at tag - b (RTKLIB's transmit-time rule) places them right.  Stamping T on
 measurements taken at T would misplace every correction by range rate x b (0.2 m at b = 0.3 ms).
 
+Message sets (``[reference_station] observations``, env ``ARCHYTAS_BASE_OBSERVATIONS``):
+"1004" (default) sends 1005 + 1019 + 1004; "msm4" / "msm7" send 1006 (the ARP with its height
+above the marker, ``ANTENNA_HEIGHT_M``) + 1033 (antenna and receiver descriptors) every 10 s,
+1019 as above and 1074 / 1077 every epoch.  The carrier phase: a 1004 has no half-cycle
+indicator, so a phase whose half-cycle ambiguity is not yet resolved (RXM-RAWX halfCyc clear in
+the rover's terms) is sent as invalid (DF012 = 0x80000), as a receiver that cannot flag it must;
+an MSM sends it with DF420 set.  MSM lock times are the receiver's own (DF402 / DF407 from the
+lock time in ms), MSM7's phaserange rate is -wavelength x Doppler.
+
 Latency: frames leave ``scenario.gnss.correction_latency_s`` (default 1 s) after their epoch --
 the station's processing plus the datalink (RTCA DO-253 budgets GBAS message latency in
 fractions of a second; RTCM over NTRIP/radio is typically 1-2 s), so corrections have an age.
@@ -43,6 +52,13 @@ from archytas.gnss.ephemeris import L1_WAVELENGTH_M, sat_pos_vel
 from archytas.gnss.receiver import Receiver, ReceiverEpoch, station_ecef
 
 STATION_ID = 1
+ANTENNA_HEIGHT_M = 1.8  # DF028: the ARP (the scenario's position) 1.8 m above the survey marker
+# 1033: the IGS name of an antenna without a calibrated phase-centre model (the emulation has no
+# phase-centre offsets or variations), and the emulator as the receiver
+ANTENNA_DESCRIPTOR = "ADVNULLANTENNA  NONE"
+RECEIVER_DESCRIPTOR = "ARCHYTAS GPS L1 EMULATOR"
+FIRMWARE = "archytas-gnss 1"
+MSM_TYPES = {"msm4": 1074, "msm7": 1077}
 PERIOD_1005_S = 10.0
 PERIOD_1019_S = 10.0  # with each 1005: a (re)started nav computer has ephemerides within 10 s
 
@@ -50,10 +66,18 @@ PERIOD_1019_S = 10.0  # with each 1005: a (re)started nav computer has ephemerid
 class BaseRtcmEncoder:
     """ReceiverEpoch -> the RTCM 3 frames of that epoch (pure; no bus)."""
 
-    def __init__(self, receiver: Receiver, site, station_id: int = STATION_ID):
+    def __init__(self, receiver: Receiver, site, station_id: int = STATION_ID,
+                 observations: str | None = None):
+        """``observations``: "1004", "msm4" or "msm7" (default: the site's ``observations``,
+        else "1004")."""
         self.rx = receiver
         self.site = site
         self.station_id = station_id
+        obs = observations if observations is not None else getattr(site, "observations", "1004")
+        if obs != "1004" and obs not in MSM_TYPES:
+            raise ValueError(f"observations = {obs!r}; allowed: 1004, {', '.join(MSM_TYPES)}")
+        self.observations = obs
+        self.sent_1033 = 0
         self.arp_ecef_m = station_ecef(site.lat_deg, site.lon_deg, site.alt_m)
         self._r_enu = ecef_to_enu_matrix(math.radians(site.lat_deg), math.radians(site.lon_deg))
         self._last_1005: float | None = None
@@ -84,8 +108,16 @@ class BaseRtcmEncoder:
         if self._last_1005 is None or changed or t - self._last_1005 >= PERIOD_1005_S - 1e-6:
             self._last_1005 = t
             self._last_arp = arp
-            out.append(rtcm3.encode_1005(rtcm3.StationPosition(
-                self.station_id, tuple(float(v) for v in arp))))
+            xyz = (float(arp[0]), float(arp[1]), float(arp[2]))
+            if self.observations == "1004":
+                out.append(rtcm3.encode_1005(rtcm3.StationPosition(self.station_id, xyz)))
+            else:
+                out.append(rtcm3.encode_1006(rtcm3.StationPosition(
+                    self.station_id, xyz, antenna_height_m=ANTENNA_HEIGHT_M)))
+                out.append(rtcm3.encode_1033(rtcm3.StationDescriptor(
+                    self.station_id, ANTENNA_DESCRIPTOR, 0, "", RECEIVER_DESCRIPTOR, FIRMWARE,
+                    f"{self.station_id:04d}")))
+                self.sent_1033 += 1
             self.sent_1005 += 1
         for prn in self.prns_above_horizon(t):
             eph = self.rx.broadcast_ephemeris(prn, t)
@@ -95,12 +127,26 @@ class BaseRtcmEncoder:
                 self._eph_sent[prn] = (ident, t)
                 out.append(rtcm3.encode_1019(eph))
                 self.sent_1019 += 1
+        tow = round((ep.rcv_tow_s % 604_800.0) * 1000.0) / 1000.0  # the station clock's reading
+        if self.observations == "1004":
+            sats = tuple(
+                rtcm3.RtcmSatObs(m.prn, m.pr_m,
+                                 m.cp_cycles * L1_WAVELENGTH_M if m.cp_valid and m.half_cyc
+                                 else None,  # 1004 cannot flag an open half cycle
+                                 rtcm3.lock_indicator(m.locktime_ms / 1000.0), m.cno_dbhz,
+                                 lock_time_s=m.locktime_ms / 1000.0)
+                for m in ep.meas[:31])
+            out.append(rtcm3.encode_1004(rtcm3.RtcmObservations(self.station_id, tow, sats)))
+            return out
+        msg_type = MSM_TYPES[self.observations]
         sats = tuple(
             rtcm3.RtcmSatObs(m.prn, m.pr_m, m.cp_cycles * L1_WAVELENGTH_M if m.cp_valid else None,
-                             rtcm3.lock_indicator(m.locktime_ms / 1000.0), m.cno_dbhz)
+                             0, m.cno_dbhz, half_cycle=not m.half_cyc,
+                             lock_time_s=m.locktime_ms / 1000.0,
+                             phaserange_rate_mps=-m.do_hz * L1_WAVELENGTH_M)
             for m in ep.meas[:31])
-        tow = round((ep.rcv_tow_s % 604_800.0) * 1000.0) / 1000.0  # the station clock's reading
-        out.append(rtcm3.encode_1004(rtcm3.RtcmObservations(self.station_id, tow, sats)))
+        out.append(rtcm3.encode_msm(rtcm3.RtcmObservations(self.station_id, tow, sats,
+                                                           msg_type=msg_type), msg_type))
         return out
 
 
@@ -177,6 +223,7 @@ class StationEmulator:
             "mean_pdop": float(np.mean(self.pdops)) if self.pdops else None,
             "clock_resets": self.rx.clock_resets,
             "station_id": self.enc.station_id,
+            "observations": self.enc.observations,
             "arp_ecef_m": [float(v) for v in self.pos],
             "link": dict(self.pub.stats),
             "frames_in_flight_at_end": self.in_flight_at_end,
