@@ -9,7 +9,7 @@ This table is the single home of the error models' parameters and their sources
 | ionosphere, broadcast (AID-HUI, nav computer) | the same half-cosine | the same half-cosine (unchanged on the wire) | seed eq. 2.18-2.24 |
 | ionospheric spatial gradient | none | vertical-delay gradient (east, north) 4 mm/km sigma per axis, GM 30 min, x obliquity (eq. 2.23) at each receiver's position, from a field origin shared by both receivers (the reference station) | RTCA DO-253 / GBAS nominal sigma_vig = 4 mm/km; tau: travelling-disturbance periods of tens of minutes (engineering choice) |
 | troposphere, model | Black, P 1 atm, T 15 C | Black at the receiver's standard-atmosphere P, T | II.D.1.b, eq. 2.25 |
-| troposphere, truth | the model x (1 + 7.5 % white, per satellite) | the model x (1 + 7.5 %, GM 1 h) + refractivity anomaly dN (sigma 10 N-units, GM 1 h): dN 1e-6 h0 exp(-h/h0) / sqrt(0.002 + sin^2 el), h0 7600 m, so the station-to-aircraft residual is dN 1e-6 h0 (1 - exp(-dh/h0)) m(el) | seed eq. 2.25; RTCA DO-253 tropospheric residual (sigma_N 10, h0 7600 m) |
+| troposphere, truth | the model x (1 + 7.5 % white, per satellite) | the model x (1 + 2 % per satellite, GM 1 h) + refractivity anomaly dN (sigma 10 N-units, GM 1 h): dN 1e-6 h0 exp(-h/h0) / sqrt(0.002 + sin^2 el), h0 7600 m, so the station-to-aircraft residual is dN 1e-6 h0 (1 - exp(-dh/h0)) m(el) | seed eq. 2.25; RTCA DO-253 tropospheric residual (sigma_N 10, h0 7600 m); the zenith error common to all satellites is the anomaly's (7.6 cm at the ground), the per-satellite 2 % is azimuthal asymmetry and mapping error (horizontal gradients ~1 mm zenith-equivalent, ~3 cm at 10 deg: Bar-Sever, Kroger & Borjesson 1998, JGR 103(B3); engineering choice of 2 %, above that) -- the seed's 7.5 % per satellite scaled each receiver's whole delay, so 7.5 % of the 355 m height difference's delay (4-9 cm at 10 deg) differed from satellite to satellite, which no real atmosphere does and which made L1 integer fixes fail |
 | SA | 5 m sigma, Gauss-Markov tau 180 s, per satellite | off (switched off 2 May 2000) | II.D.2, III.A.4 |
 | ephemeris | 0.5 m radial, 3.5 m along/cross (2-sigma), white | 0.1 m radial, 0.6 m along/cross (2-sigma), GM 2 h | II.D.4 |
 | satellite clock residual | none (SA dithers the clock) | 0.3 m sigma, GM 2 h | -- |
@@ -184,6 +184,7 @@ MODERN = GnssProfile(
     tropo_height_scaling=True,
     tropo_refractivity_sigma=10.0,
     tropo_refractivity_tau_s=3600.0,
+    tropo_random_frac=0.02,
     tropo_random_tau_s=3600.0,
     sa_on=False,
     eph_radial_sigma_m=0.05,

@@ -20,8 +20,9 @@ north, y west (z up); the aircraft's antenna x along the body nose, y toward the
 through the fuselage top), from the truth attitude.
 
 Sun: the low-precision solar coordinates of Montenbruck & Gill (2000), Satellite Orbits,
-§3.3.2 (mean anomaly, ecliptic longitude with the 6892" and 72" equation-of-centre terms,
-obliquity 23.43929111 deg; about 0.1 deg), rotated to ECEF by the Greenwich mean sidereal time
+§3.3.2 (mean anomaly, ecliptic longitude with the 6892" and 72" equation-of-centre terms and the
+1.3972 deg per century of precession to the equinox of date, obliquity 23.43929111 deg; about
+0.1 deg), rotated to ECEF by the Greenwich mean sidereal time
 of Meeus (1998), Astronomical Algorithms, eq. 12.4 (UT1 taken as UTC = GPS - leap seconds).  An
 error of 0.1 deg in the Sun moves the satellite's x-y axes by as much: 0.0003 cycle of wind-up.
 """
@@ -43,8 +44,10 @@ def sun_ecef_m(t_gps_s: float, leap_s: int = 18) -> np.ndarray:
     jd_tt = JD_GPS_EPOCH + (t_gps_s + TT_MINUS_GPS_S) / 86400.0
     t = (jd_tt - 2451545.0) / 36525.0
     m = math.radians(357.5256 + 35999.049 * t)
+    # ecliptic longitude, + 1.3972 deg T of precession: from the equinox of J2000 to that of date
     lam = math.radians(282.94 + 357.5256 + 35999.049 * t
-                       + (6892.0 * math.sin(m) + 72.0 * math.sin(2.0 * m)) / 3600.0)
+                       + (6892.0 * math.sin(m) + 72.0 * math.sin(2.0 * m)) / 3600.0
+                       + 1.3972 * t)
     r = (149.619 - 2.499 * math.cos(m) - 0.021 * math.cos(2.0 * m)) * 1e9
     eps = math.radians(23.43929111)
     eci = np.array([r * math.cos(lam), r * math.sin(lam) * math.cos(eps),
