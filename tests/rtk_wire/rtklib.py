@@ -75,6 +75,13 @@ class RtkResult:
                 f"{self.first_fix_s:.0f} s")
 
 
+def _exe(name: str) -> str:
+    path = shutil.which(name)
+    if path is None:
+        raise FileNotFoundError(f"{name} not found: apt-get install rtklib")
+    return path
+
+
 def station_arp(base_rtcm3: Path) -> tuple[float, float, float]:
     for m in rtcm3.RtcmDecoder().feed_stream(base_rtcm3.read_bytes()):
         if isinstance(m, rtcm3.StationPosition):
@@ -88,10 +95,11 @@ def solve(run: Path, work: Path, soltype: str = "combined") -> Path:
     work.mkdir(parents=True, exist_ok=True)
     start = _start_utc(run)
     q = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, timeout=300)
-    subprocess.run(["convbin", "-r", "ubx", "-v", "3.03", "-od", "-os", "-o",
+    convbin, rnx2rtkp = _exe("convbin"), _exe("rnx2rtkp")
+    subprocess.run([convbin, "-r", "ubx", "-v", "3.03", "-od", "-os", "-o",
                     str(work / "rover.obs"), "-n", str(work / "rover.nav"),
                     str(run / "rover.ubx")], **q)  # type: ignore[call-overload]
-    subprocess.run(["convbin", "-r", "rtcm3", "-tr", start.strftime("%Y/%m/%d"),
+    subprocess.run([convbin, "-r", "rtcm3", "-tr", start.strftime("%Y/%m/%d"),
                     start.strftime("%H:%M:%S"), "-v", "3.03", "-od", "-os", "-o",
                     str(work / "base.obs"), "-n", str(work / "base.nav"),
                     str(run / "base.rtcm3")], **q)  # type: ignore[call-overload]
@@ -99,7 +107,7 @@ def solve(run: Path, work: Path, soltype: str = "combined") -> Path:
     conf = work / "rtk.conf"
     conf.write_text(CONF.format(soltype=soltype, x=x, y=y, z=z))
     pos = work / f"rtk_{soltype}.pos"
-    subprocess.run(["rnx2rtkp", "-k", str(conf), "-o", str(pos), str(work / "rover.obs"),
+    subprocess.run([rnx2rtkp, "-k", str(conf), "-o", str(pos), str(work / "rover.obs"),
                     str(work / "base.obs"), str(work / "base.nav"), str(work / "rover.nav")],
                    **q)  # type: ignore[call-overload]
     return pos

@@ -159,7 +159,8 @@ def test_station_windup_is_smooth_and_small():
     _, eps = _run(600, slip_rate_per_s=0.0)
     _, eps0 = _run(600, slip_rate_per_s=0.0, windup_on=False)
     for j, m in enumerate(eps[0].meas):
-        w = np.array([ep.meas[j].cp_cycles - ep0.meas[j].cp_cycles for ep, ep0 in zip(eps, eps0)
+        w = np.array([ep.meas[j].cp_cycles - ep0.meas[j].cp_cycles
+                      for ep, ep0 in zip(eps, eps0, strict=True)
                       if len(ep.meas) > j and ep.meas[j].prn == m.prn])
         assert np.abs(np.diff(w)).max() < 0.01
         assert np.ptp(w) < 0.5
