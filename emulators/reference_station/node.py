@@ -129,10 +129,13 @@ class BaseRtcmEncoder:
                 self.sent_1019 += 1
         tow = round((ep.rcv_tow_s % 604_800.0) * 1000.0) / 1000.0  # the station clock's reading
         if self.observations == "1004":
+            # 1004 cannot flag an open half cycle (a profile without the half-cycle model has
+            # none: its phase goes out from the first epoch, as the seed's did)
+            open_half = self.rx.profile.half_cycle_model
             sats = tuple(
                 rtcm3.RtcmSatObs(m.prn, m.pr_m,
-                                 m.cp_cycles * L1_WAVELENGTH_M if m.cp_valid and m.half_cyc
-                                 else None,  # 1004 cannot flag an open half cycle
+                                 m.cp_cycles * L1_WAVELENGTH_M
+                                 if m.cp_valid and (m.half_cyc or not open_half) else None,
                                  rtcm3.lock_indicator(m.locktime_ms / 1000.0), m.cno_dbhz,
                                  lock_time_s=m.locktime_ms / 1000.0)
                 for m in ep.meas[:31])
