@@ -14,7 +14,8 @@ Base side, at each base epoch t_b, for every satellite i with a valid phaserange
 RTCM 10403.3 DF012 keeps the phaserange within +-262 m of the pseudorange by whole 1500-cycle
 steps: a change of phi_i near a multiple of 1500 cycles is that roll-over, undone here (RTKLIB
 does the same, rtcm3.c adjcp).  A lock-time indicator (DF013) lower than at the previous epoch
-means the station lost lock: a new base arc.
+means the station lost lock: a new base arc.  A phase an MSM flags with an unresolved
+half-cycle ambiguity (DF420) is not used (a 1004 sends none until it is resolved).
 
 Rover side, at a rover epoch t_r (age a = t_r - t_b):
 
@@ -29,6 +30,7 @@ clocks; its ambiguity is an integer.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from archytas.contracts.rtcm3 import PHASE_ROLLOVER_M, lock_time_min_s
@@ -63,18 +65,19 @@ class BaseCarrierTrack:
         self.slips = 0
 
     def update(self, t_s: float, phi_m: dict[int, float], cmc_m: dict[int, float],
-               lock_ind: dict[int, int]) -> dict[int, BasePhase]:
-        """``phi_m``: phaserange + c dt_sv - T - rho; ``cmc_m``: phaserange - pseudorange."""
+               lock_s: dict[int, float]) -> dict[int, BasePhase]:
+        """``phi_m``: phaserange + c dt_sv - T - rho; ``cmc_m``: phaserange - pseudorange;
+        ``lock_s``: the minimum lock time the message's indicator guarantees (``lock_seconds``)."""
         out: dict[int, BasePhase] = {}
         last = self._last
         for prn in [p for p in last if p not in phi_m]:
             del last[prn]  # not tracked this epoch: a new arc when it returns
         for prn, phi in phi_m.items():
-            lock_s = lock_time_min_s(lock_ind.get(prn, 0))
+            lock = lock_s.get(prn, 0.0)
             cmc = cmc_m[prn]
             prev = last.get(prn)
             rate, offset = 0.0, 0.0
-            if prev is None or lock_s < prev[4] or t_s <= prev[0]:
+            if prev is None or lock < prev[4] or t_s <= prev[0]:
                 self.slips += 1
                 arc = self.slips
             else:
@@ -84,9 +87,16 @@ class BaseCarrierTrack:
                     offset -= k * PHASE_ROLLOVER_M
                     self.rollovers += 1
                 rate = (phi + offset - prev[1]) / (t_s - prev[0])
-            last[prn] = (t_s, phi + offset, cmc, offset, lock_s, arc)
+            last[prn] = (t_s, phi + offset, cmc, offset, lock, arc)
             out[prn] = BasePhase(phi + offset, rate, arc)
         return out
+
+
+def lock_seconds(obs) -> float:
+    """The minimum lock time of one ``RtcmSatObs``: decoded by the message's own table (1004
+    DF013, MSM DF402 / DF407) when the decoder gives it, else DF013's."""
+    s = getattr(obs, "lock_time_s", math.nan)
+    return float(s) if math.isfinite(s) else lock_time_min_s(obs.lock_indicator)
 
 
 class RoverCarrierArcs:

@@ -18,6 +18,7 @@ from nav_computer.dgps.carrier import (
     BaseCarrierTrack,
     RoverCarrierArcs,
     cp_sigma_from_std_idx,
+    lock_seconds,
 )
 from nav_computer.dgps.geometry import AtmosphereFn, az_el
 from nav_computer.dgps.sigma import DgpsSigmaModel, pr_sigma_from_std_idx
@@ -156,11 +157,12 @@ class DgpsCorrector:
         phi: dict[int, float] = {}
         cmc: dict[int, float] = {}
         for k, s in enumerate(obs):
-            if s.phaserange_m is not None and math.isfinite(s.phaserange_m):
+            if s.phaserange_m is not None and math.isfinite(s.phaserange_m) \
+                    and not getattr(s, "half_cycle", False):
                 phi[s.prn] = float(s.phaserange_m + C_MPS * ss.clock_s[k] - tropo_b[k]
                                    - ss.range_m[k])
                 cmc[s.prn] = float(s.phaserange_m - s.pr_m)
-        phase = self.base_carrier.update(t_s, phi, cmc, {s.prn: s.lock_indicator for s in obs})
+        phase = self.base_carrier.update(t_s, phi, cmc, {s.prn: lock_seconds(s) for s in obs})
         self.corrections = BaseCorrections(
             t_s=t_s,
             delta_m=d_m,

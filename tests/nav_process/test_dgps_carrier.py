@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav2
 
-from archytas.contracts.rtcm3 import PHASE_ROLLOVER_M, RtcmDecoder, lock_indicator
+from archytas.contracts.rtcm3 import PHASE_ROLLOVER_M, RtcmDecoder
 from archytas.contracts.ubx import RawxMeasurement, UbxDecoder
 from nav_computer.dgps import DgpsCorrector
 from nav_computer.dgps.carrier import BaseCarrierTrack, RoverCarrierArcs
@@ -80,25 +80,24 @@ def test_unresolved_half_cycle_gives_no_carrier_for_rtk():
 
 def test_station_rollover_undone_and_lock_arcs():
     tr = BaseCarrierTrack()
-    ind = lock_indicator(100.0)
     # GIVEN a satellite whose phaserange - pseudorange crosses DF012's range: the station rolls
     # it by 1500 cycles (RTCM 10403.3 DF012)
-    a = tr.update(0.0, {5: 10.0}, {5: 261.0}, {5: ind})[5]
+    a = tr.update(0.0, {5: 10.0}, {5: 261.0}, {5: 100.0})[5]
     b = tr.update(1.0, {5: 10.02 - PHASE_ROLLOVER_M}, {5: 261.02 - PHASE_ROLLOVER_M},
-                  {5: lock_indicator(101.0)})[5]
+                  {5: 101.0})[5]
     # THEN the phase term stays continuous (the 1500 cycles undone), same arc, rate 2 cm/s
     assert b.phi_m == pytest.approx(10.02, abs=1e-9) and b.arc == a.arc
     assert b.rate_mps == pytest.approx(0.02, abs=1e-9) and tr.rollovers == 1
     # AND a station clock jump (phase and code alike) is not a roll-over
     c = tr.update(2.0, {5: 10.04 - PHASE_ROLLOVER_M + 299_792.458},
-                  {5: 261.04 - PHASE_ROLLOVER_M}, {5: lock_indicator(102.0)})[5]
+                  {5: 261.04 - PHASE_ROLLOVER_M}, {5: 102.0})[5]
     assert c.arc == a.arc and tr.rollovers == 1
     # AND a lock-time indicator lower than before is a loss of lock: a new arc
-    d = tr.update(3.0, {5: 50.0}, {5: 200.0}, {5: lock_indicator(1.0)})[5]
+    d = tr.update(3.0, {5: 50.0}, {5: 200.0}, {5: 1.0})[5]
     assert d.arc != a.arc and d.rate_mps == 0.0
     # AND a satellite missing for an epoch comes back on a new arc
     tr.update(4.0, {}, {}, {})
-    e = tr.update(5.0, {5: 50.0}, {5: 200.0}, {5: lock_indicator(10.0)})[5]
+    e = tr.update(5.0, {5: 50.0}, {5: 200.0}, {5: 10.0})[5]
     assert e.arc != d.arc
 
 
