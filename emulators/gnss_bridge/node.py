@@ -37,7 +37,17 @@ def config_from_scenario(sc, run_dir: Path) -> BridgeConfig:
         mountpoint=b.mountpoint, ntrip_user=b.ntrip_user, ntrip_password=b.ntrip_password,
         pty_link=link, baud=b.baud, epoch_interval_ms=int(round(1000.0 / sc.gnss.rate_hz)),
         station_lat_deg=sc.reference_station.lat_deg,
-        station_lon_deg=sc.reference_station.lon_deg)
+        station_lon_deg=sc.reference_station.lon_deg,
+        format_details=_FORMAT_DETAILS[sc.reference_station.observations])
+
+
+# what the reference station sends, per ``[reference_station] observations`` (its node: 1005
+# or 1006 every 10 s, 1019 on a new IODE, 1033 with the MSM sets, observations every epoch)
+_FORMAT_DETAILS = {
+    "1004": "1004(1),1005(10),1019",
+    "msm4": "1074(1),1006(10),1019,1033(10)",
+    "msm7": "1077(1),1006(10),1019,1033(10)",
+}
 
 
 def main(ctx) -> int:

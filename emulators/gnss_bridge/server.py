@@ -47,6 +47,8 @@ class BridgeConfig:
     epoch_interval_ms: int = 1000
     station_lat_deg: float = 0.0
     station_lon_deg: float = 0.0
+    # NTRIP sourcetable format-details: the station's messages and their periods [s]
+    format_details: str = "1004(1),1005(10),1019"
     max_clients: int = 16  # per server
     max_buffer_bytes: int = 262_144  # per consumer
 
@@ -103,7 +105,7 @@ class GnssBridge:
         self._pty_watch: asyncio.TimerHandle | None = None
         self._link: Path | None = None
         self.mounts = [ntrip.Mountpoint(cfg.mountpoint, "archytas reference station",
-                                        "1004(1),1005(10),1019", cfg.station_lat_deg,
+                                        cfg.format_details, cfg.station_lat_deg,
                                         cfg.station_lon_deg)]
 
     # ------------------------------------------------------------------ lifecycle
