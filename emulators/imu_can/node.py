@@ -206,9 +206,18 @@ def main(ctx: NodeContext) -> int:
     wall0 = time.monotonic()
     cpu0 = time.process_time()
 
+    # fast mode: one truth step's frames (a sample's seven) leave in one datagram where the bus
+    # can (``LoopbackCanBus.coalesce``: the frames byte for byte, a seventh of the syscalls and
+    # wake-ups); realtime mode and SocketCAN send frame by frame
+    coalesce = getattr(bus, "coalesce", None) if ctx.lockstep else None
+
     def on_truth(ts: TruthState) -> None:
         msgs = emitter.on_truth(ts)  # the last sample is at the truth time: its board query holds
-        sender.send_frames(msgs, board.sim_s(truth_gps_s(ts)), emitter.active)
+        if coalesce is None:
+            sender.send_frames(msgs, board.sim_s(truth_gps_s(ts)), emitter.active)
+            return
+        with coalesce():
+            sender.send_frames(msgs, board.sim_s(truth_gps_s(ts)), emitter.active)
 
     print(f"imu_can: grade {sc.imu.grade}, {sc.imu.rate_hz:g} Hz, bus {bus.channel_info}, "
           f"{len(board.scheduled())} fault(s) scheduled", flush=True)

@@ -95,3 +95,87 @@ def test_python_can_finds_the_backend_by_name():
         assert isinstance(bus, can_loopback.LoopbackCanBus)
     finally:
         bus.shutdown()
+
+
+def _frames(n, base=0x100):
+    return [can.Message(arbitration_id=base + i, data=bytes([i % 256]) * (i % 9),
+                        is_extended_id=False, timestamp=1000.0 + i * 0.005) for i in range(n)]
+
+
+def test_coalesced_datagram_carries_each_frame_byte_for_byte():
+    ch = _channel()
+    a = open_can_bus("archytas_loopback", ch)
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    raw.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+    group, port = can_loopback.parse_channel(ch)
+    raw.bind((group, port))
+    raw.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                   socket.inet_aton(group) + socket.inet_aton("127.0.0.1"))
+    raw.settimeout(2.0)
+    msgs = _frames(7)
+    try:
+        with a.coalesce():
+            for m in msgs:
+                a.send(m)
+        buf = raw.recv(4096)
+        alone = b"".join(can_loopback.pack_datagram(m, a._sender) for m in msgs)
+        assert buf == alone  # one datagram: the seven records send() would have sent
+        back = can_loopback.unpack_datagrams(buf)
+        assert [(m.arbitration_id, bytes(m.data), m.timestamp) for m, _ in back] == \
+            [(m.arbitration_id, bytes(m.data), m.timestamp) for m in msgs]
+        assert a.stats()["datagrams_sent"] == 1 and a.stats()["frames_sent"] == 7
+        a.send(msgs[0])  # outside the block: one datagram a frame, as before
+        assert raw.recv(4096) == can_loopback.pack_datagram(msgs[0], a._sender)
+        with pytest.raises(ValueError):
+            can_loopback.unpack_datagrams(buf[:-1])
+    finally:
+        raw.close()
+        a.shutdown()
+
+
+def test_coalesced_frames_are_received_one_by_one_and_stay_pending_until_taken():
+    import select
+
+    ch = _channel()
+    a, b = open_can_bus("archytas_loopback", ch), open_can_bus("archytas_loopback", ch)
+    msgs = _frames(150)  # more than one datagram holds: split at MAX_FRAMES_PER_DATAGRAM
+    try:
+        with a.coalesce():
+            for m in msgs:
+                a.send(m)
+        assert a.stats()["datagrams_sent"] == 3
+        got = []
+        for _ in msgs:
+            # frames not yet returned keep the socket readable (the nav computer's "pending")
+            assert select.select([b.fileno()], [], [], 1.0)[0]
+            got.append(b.recv(1.0))
+        assert not select.select([b.fileno()], [], [], 0.05)[0]
+        assert b.recv(0.05) is None
+        assert [(m.arbitration_id, bytes(m.data), m.timestamp) for m in got] == \
+            [(m.arbitration_id, bytes(m.data), m.timestamp) for m in msgs]
+        assert a.recv(0.05) is None  # its own coalesced frames are not returned to the sender
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_malformed_datagrams_are_skipped_whole():
+    ch = _channel()
+    b = open_can_bus("archytas_loopback", ch)
+    group, port = can_loopback.parse_channel(ch)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton("127.0.0.1"))
+    tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
+    good = can_loopback.pack_datagram(_frames(1)[0], 99)
+    try:
+        too_many = good * (can_loopback.MAX_FRAMES_PER_DATAGRAM + 1)
+        for junk in (b"", b"x" * 27, good + b"x", too_many):
+            tx.sendto(junk, (group, port))
+        tx.sendto(good * 2, (group, port))
+        first, second = b.recv(1.0), b.recv(1.0)
+        assert first.arbitration_id == second.arbitration_id == 0x100
+        assert b.recv(0.05) is None
+    finally:
+        tx.close()
+        b.shutdown()
