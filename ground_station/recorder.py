@@ -24,7 +24,7 @@ from archytas.bus.can_bus import open_can_bus
 from archytas.bus.zenoh_bus import open_client
 from archytas.clock import LockstepClient
 from archytas.contracts import keys
-from archytas.contracts.truth import TruthDecodeError, decode_truth
+from archytas.contracts.truth import TruthDecodeError, truth_t_s
 from archytas.node import NodeContext, run_node
 from archytas.runio import describe_os_error, on_stop_signals
 
@@ -60,7 +60,7 @@ class Recorder:
     def on_truth(self, sample) -> None:
         payload = sample.payload.to_bytes()
         try:
-            t = decode_truth(payload).t_s
+            t = truth_t_s(payload)
         except TruthDecodeError:
             self.bad_truth += 1
             t = None

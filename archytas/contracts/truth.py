@@ -116,14 +116,59 @@ def csv_line(state: TruthState) -> str:
     return ",".join(map(repr, _flat(state))) + "\r\n"
 
 
-def decode_truth(payload: bytes) -> TruthState:
+def _compile_from_values():
+    """``values -> TruthState`` for ``_STRUCT.unpack``'s tuple, generated from the fields: the
+    instance's ``__dict__`` built in one literal (what the frozen ``__init__`` builds with one
+    ``object.__setattr__`` a field; 200 Hz on five subscribers: 3 us a sample instead of 17)."""
+    items, i = [], 2
+    for name, kind in _KINDS:
+        if kind == "Vec3":
+            items.append(f"{name!r}: (v[{i}], v[{i + 1}], v[{i + 2}])")
+            i += 3
+        elif kind == "bool":
+            items.append(f"{name!r}: v[{i}] != 0")
+            i += 1
+        else:
+            items.append(f"{name!r}: v[{i}]")
+            i += 1
+    src = ("def from_values(v):\n    o = new(TruthState)\n"
+           f"    setattr_(o, '__dict__', {{{', '.join(items)}}})\n    return o\n")
+    ns: dict[str, Any] = {"TruthState": TruthState, "new": object.__new__,
+                          "setattr_": object.__setattr__}
+    exec(compile(src, "<truth decoder>", "exec"), ns)  # noqa: S102 -- our own generated source
+    return ns["from_values"]
+
+
+_from_values = _compile_from_values()
+_T_S = struct.Struct("<d")
+_HEAD = struct.Struct("<4sH")
+
+
+def _check(payload: bytes) -> None:
     if len(payload) != TRUTH_SIZE_BYTES:
         raise TruthDecodeError(f"truth sample must be {TRUTH_SIZE_BYTES} bytes, got {len(payload)}")
-    values = _STRUCT.unpack(payload)
-    if values[0] != MAGIC:
+    magic, version = _HEAD.unpack_from(payload)
+    if magic != MAGIC:
         raise TruthDecodeError("bad magic")
-    if values[1] != TRUTH_SCHEMA_VERSION:
-        raise TruthDecodeError(f"unsupported truth schema version {values[1]}")
+    if version != TRUTH_SCHEMA_VERSION:
+        raise TruthDecodeError(f"unsupported truth schema version {version}")
+
+
+def decode_truth(payload: bytes) -> TruthState:
+    _check(payload)
+    return _from_values(_STRUCT.unpack(payload))
+
+
+def truth_t_s(payload: bytes) -> float:
+    """The sample's ``t_s`` alone, with ``decode_truth``'s checks (a recorder needs no more)."""
+    _check(payload)
+    return float(_T_S.unpack_from(payload, _HEAD.size)[0])
+
+
+def decode_truth_reference(payload: bytes) -> TruthState:
+    """``decode_truth`` field by field, as first written (the tests hold the two equal)."""
+    _check(payload)
+    values = _STRUCT.unpack(payload)
     it = iter(values[2:])
     kwargs: dict[str, Any] = {}
     for f in _FIELDS:

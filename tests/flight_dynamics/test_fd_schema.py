@@ -37,8 +37,35 @@ def test_node_codecs_equal_the_contract(approach_run):
         assert len(csv_row(st)) == len(csv_header())
 
 
+def test_fast_decode_equals_the_reference_decode(approach_run):
+    import dataclasses
+    import pickle
+
+    from archytas.contracts.truth import decode_truth_reference, truth_t_s
+
+    for st in approach_run["some"]:
+        payload = encode_truth(st)
+        fast, ref = decode_truth(payload), decode_truth_reference(payload)
+        assert fast == ref == st and hash(fast) == hash(ref) and repr(fast) == repr(ref)
+        assert dataclasses.astuple(fast) == dataclasses.astuple(ref)
+        assert type(fast.on_ground) is bool and type(fast.gps_week) is int
+        assert pickle.loads(pickle.dumps(fast)) == st  # noqa: S301 -- our own bytes
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            fast.t_s = 0.0  # type: ignore[misc]
+        assert truth_t_s(payload) == st.t_s
+
+
 def test_decode_rejects_bad_bytes(approach_run):
+    from archytas.contracts.truth import decode_truth_reference, truth_t_s
+
     good = encode_truth(approach_run["first"])
+    for decode in (decode_truth_reference, truth_t_s):
+        with pytest.raises(TruthDecodeError, match="bytes"):
+            decode(good[:-1])
+        with pytest.raises(TruthDecodeError, match="magic"):
+            decode(b"XTRU" + good[4:])
+        with pytest.raises(TruthDecodeError, match="version"):
+            decode(good[:4] + struct.pack("<H", 99) + good[6:])
     with pytest.raises(TruthDecodeError, match="bytes"):
         decode_truth(good[:-1])  # truncated
     with pytest.raises(TruthDecodeError, match="bytes"):
