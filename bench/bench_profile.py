@@ -144,14 +144,17 @@ def main() -> int:
     p.add_argument("--top", type=int, default=8)
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "profile.md")
     p.add_argument("--no-write", action="store_true")
+    p.add_argument("--keep", type=Path, default=None,
+                   help="keep the run folder (and py-spy's raw stacks) in this new folder")
     a = p.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        spy_dir = Path(tmp) / "spy" if a.py_spy else None
+    with tempfile.TemporaryDirectory() as tmp_dir:
+        tmp = a.keep if a.keep is not None else Path(tmp_dir)
+        spy_dir = tmp / "spy" if a.py_spy else None
         if spy_dir is not None:
-            spy_dir.mkdir()
+            spy_dir.mkdir(parents=True)
         with _Sampler(spy_dir) as s:
             t0 = time.perf_counter()
-            rep = launcher.run(a.scenario, Path(tmp) / "run",
+            rep = launcher.run(a.scenario, tmp / "run",
                                {"duration_s": a.duration, "seed": a.seed},
                                progress=False, evaluate=False)
             wall = time.perf_counter() - t0

@@ -31,6 +31,37 @@ from archytas.runio import describe_os_error, on_stop_signals
 DRAIN_QUIET_S = 0.5
 DRAIN_MAX_S = 5.0
 
+_EFF, _RTR, _ERR = 0x80000000, 0x40000000, 0x20000000
+_ERR_LINE_ID = f"{0x20000000 | 0x00000080:08X}"  # CAN_ERR_FLAG | CAN_ERR_BUSERROR, as python-can
+
+
+class CanLog(wirelog.CanLogWriter):
+    """``can.log`` as ``wirelog.CanLogWriter`` writes it, plus ``write_records``: frames straight
+    from the loopback bus's datagrams (``LoopbackCanBus.recv_records``) into candump -L lines, the
+    text python-can's ``CanutilsLogWriter`` writes for them (the tests compare the two on every
+    kind of frame), without building two ``can.Message`` objects and a line a frame."""
+
+    def write_records(self, records: list[tuple[float, int, int, bytes]]) -> None:
+        w = self._w  # the CanutilsLogWriter: its file and its timestamp floor (the first frame's)
+        floor = w.last_timestamp
+        if floor is None:
+            floor = w.last_timestamp = records[0][0] or 0.0
+        ch = self.channel
+        if ch.isdigit():
+            ch = f"can{ch}"
+        lines = []
+        for ts, can_id, _dlc, data in records:
+            t = ts if ts >= floor else floor
+            if can_id & _ERR:
+                head, eol = f"({t:f}) {ch} {_ERR_LINE_ID}#", "\n"
+            elif can_id & _EFF:
+                head, eol = f"({t:f}) {ch} {can_id & 0x1FFFFFFF:08X}#", " R\n"
+            else:
+                head, eol = f"({t:f}) {ch} {can_id & 0x7FF:03X}#", " R\n"
+            lines.append(f"{head}R{eol}" if can_id & _RTR else f"{head}{data.hex().upper()}{eol}")
+        w.file.write("".join(lines))
+        self.frames += len(records)
+
 
 class Recorder:
     def __init__(self, ctx: NodeContext, can_bus=None):
@@ -38,7 +69,7 @@ class Recorder:
         self.truth = wirelog.TruthBinWriter(d / wirelog.TRUTH_BIN)
         self.ubx = wirelog.FrameLogWriter(d / wirelog.ROVER_UBX)
         self.rtcm = wirelog.FrameLogWriter(d / wirelog.BASE_RTCM3)
-        self.can = wirelog.CanLogWriter(d / wirelog.CAN_LOG)
+        self.can = CanLog(d / wirelog.CAN_LOG)
         self._locks = {k: threading.Lock() for k in ("truth", "ubx", "rtcm", "can")}
         self.last_truth_t_s = -1.0
         self.bad_truth = 0
@@ -93,6 +124,9 @@ class Recorder:
         self.last_activity = time.monotonic()
 
     def can_loop(self) -> None:
+        if hasattr(self.bus, "recv_records"):
+            self._can_loop_records()
+            return
         while not self.stop.is_set():
             msg = self.bus.recv(timeout=0.1)
             if msg is None:
@@ -105,6 +139,27 @@ class Recorder:
             if self._last_can_ts is not None:
                 self.can_max_gap_s = max(self.can_max_gap_s, msg.timestamp - self._last_can_ts)
             self._last_can_ts = msg.timestamp
+            self.last_activity = time.monotonic()
+
+    def _can_loop_records(self) -> None:
+        """The loopback bus: a datagram's frames (a sample's seven in fast mode) at a time."""
+        recv = self.bus.recv_records
+        while not self.stop.is_set():
+            records = recv(timeout=0.1)
+            if not records:
+                continue
+            with self._locks["can"]:
+                try:
+                    self.can.write_records(records)
+                except OSError as exc:
+                    self._failed(wirelog.CAN_LOG, exc)
+            last = self._last_can_ts
+            gap = self.can_max_gap_s
+            for ts, *_ in records:
+                if last is not None and ts - last > gap:
+                    gap = ts - last
+                last = ts
+            self.can_max_gap_s, self._last_can_ts = gap, last
             self.last_activity = time.monotonic()
 
     def close(self) -> dict:

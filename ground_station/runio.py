@@ -7,6 +7,7 @@ Everything comes back as numpy arrays keyed by column name; missing optional fil
 from __future__ import annotations
 
 import csv
+import functools
 import math
 from collections import Counter
 from dataclasses import dataclass
@@ -43,9 +44,18 @@ class Geometry:
                    sc.flight_plan.runway, sc.flight_plan.glide_path_deg, sc.time.start_gps.seconds,
                    sc.nav.operation)
 
+    @functools.cached_property
+    def _enu(self) -> tuple[np.ndarray, np.ndarray]:
+        """The tangent plane's origin (ECEF) and ECEF->ENU rotation (transposed), computed once:
+        the live monitor converts every truth sample (200 Hz)."""
+        return (frames.geodetic_to_ecef(self.origin_lat_rad, self.origin_lon_rad,
+                                        self.origin_alt_m),
+                frames.ecef_to_enu_matrix(self.origin_lat_rad, self.origin_lon_rad).T)
+
     def ecef_to_enu(self, pos_ecef_m: np.ndarray) -> np.ndarray:
-        return frames.ecef_to_enu(pos_ecef_m, self.origin_lat_rad, self.origin_lon_rad,
-                                  self.origin_alt_m)
+        """``frames.ecef_to_enu`` about the origin, the same operations on the same values."""
+        origin, rot_t = self._enu
+        return (np.asarray(pos_ecef_m, dtype=float) - origin) @ rot_t
 
     def geodetic_to_enu(self, lat_rad, lon_rad, alt_m) -> np.ndarray:
         return self.ecef_to_enu(frames.geodetic_to_ecef(lat_rad, lon_rad, alt_m))

@@ -215,6 +215,38 @@ class LoopbackCanBus(can.BusABC):
             self.frames_received += 1
             return msg, False
 
+    def recv_records(self, timeout: float | None = None) -> list[tuple[float, int, int, bytes]]:
+        """A consumer that takes whole datagrams (the recorder): the frames of the next datagram
+        (or what is left of one ``recv`` began) as ``(timestamp_s, can_id with the EFF/RTR/ERR
+        flags, dlc, data[:dlc])``, no ``can.Message`` built; [] when nothing came within
+        ``timeout``.  The same frames, in the same order, as ``recv`` would return; python-can's
+        software filters are not applied (set none on a bus read this way)."""
+        rx = self._rx
+        if rx is None:
+            time.sleep(0.1 if timeout is None else max(0.0, timeout))
+            return []
+        while True:
+            head, at = self._head, self._head_at
+            if not head:
+                r, _, _ = select.select([rx], [], [], timeout)
+                if not r:
+                    return []
+                head, at = rx.recv(MAX_DATAGRAM_BYTES + 1), 0
+                n, rest = divmod(len(head), DATAGRAM_BYTES)
+                if (rest or not 0 < n <= MAX_FRAMES_PER_DATAGRAM
+                        or (_HDR.unpack_from(head)[1] == self._sender and not self._own)):
+                    timeout = 0.0
+                    continue
+            else:
+                self._head, self._head_at = b"", 0
+                rx.recv(1)  # consume the datagram recv() had begun
+            out = []
+            for ts, _sender, can_id, dlc, data in _DGRAM.iter_unpack(head[at:]):
+                dlc = min(dlc, 8)
+                out.append((ts, can_id, dlc, data[:dlc]))
+            self.frames_received += len(out)
+            return out
+
     def fileno(self) -> int:
         if self._rx is None:
             raise NotImplementedError("a send-only bus has no receiving socket")

@@ -156,3 +156,17 @@ def test_live_error_against_truth_uses_system_time():
     # i.e. further out
     d_expected = 3000.0 - (14.5 * math.sin(hdg) - 0.7 * math.cos(hdg))
     assert snap["pos"]["dist_to_threshold_m"] == pytest.approx(d_expected, abs=0.05)
+
+
+def test_geometry_ecef_to_enu_equals_the_frames_function_bit_for_bit():
+    """The cached origin and rotation give exactly ``frames.ecef_to_enu``'s numbers."""
+    import numpy as np
+
+    geo = Geometry.from_scenario(load_scenario("approach"))
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        p = frames.geodetic_to_ecef(geo.origin_lat_rad + 1e-3 * rng.normal(),
+                                    geo.origin_lon_rad + 1e-3 * rng.normal(), rng.uniform(0, 600))
+        want = frames.ecef_to_enu(p, geo.origin_lat_rad, geo.origin_lon_rad, geo.origin_alt_m)
+        assert np.array_equal(geo.ecef_to_enu(p), want)
+        assert np.array_equal(geo.ecef_to_enu(tuple(p)), want)
