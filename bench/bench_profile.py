@@ -53,18 +53,49 @@ class _Sampler:
         self.rss_kb: dict[str, int] = {}
         self.spy_dir = spy_dir
         self.spies: list[tuple[str, subprocess.Popen, Path]] = []
+        self.calls = 0
+        # (node, tid) -> (thread name, CPU s): the last reading of every thread
+        self.threads: dict[tuple[str, int], tuple[str, float]] = {}
+        self._tick = os.sysconf("SC_CLK_TCK")
         self._orig_sample = launcher.Bench.sample_cpu
         self._orig_spawn = launcher.Bench._spawn
+
+    def sample_threads(self, node: str, pid: int) -> None:
+        """Every thread's user+system CPU s (``/proc/<pid>/task/<tid>/stat``), by name: Zenoh's
+        runtime threads (Rust) apart from the Python ones."""
+        try:
+            tids = os.listdir(f"/proc/{pid}/task")
+        except OSError:
+            return
+        for tid in tids:
+            try:
+                raw = Path(f"/proc/{pid}/task/{tid}/stat").read_text()
+            except OSError:
+                continue
+            name = raw[raw.index("(") + 1:raw.rindex(")")]
+            f = raw[raw.rindex(")") + 2:].split()
+            self.threads[(node, int(tid))] = (name, (int(f[11]) + int(f[12])) / self._tick)
+
+    def by_thread(self, node: str) -> list[tuple[str, float]]:
+        """CPU s per thread name of one node (threads of one name summed), largest first."""
+        acc: collections.Counter[str] = collections.Counter()
+        for (n, _tid), (name, sec) in self.threads.items():
+            if n == node:
+                acc[name] += sec
+        return sorted(acc.items(), key=lambda kv: -kv[1])
 
     def __enter__(self) -> _Sampler:
         sampler = self
 
         def sample_cpu(bench) -> None:
             sampler._orig_sample(bench)
+            sampler.calls += 1
             for c in bench.children:
                 hwm = _status_kb(c.proc.pid, "VmHWM")
                 if hwm is not None:
                     sampler.rss_kb[c.spec.name] = max(sampler.rss_kb.get(c.spec.name, 0), hwm)
+                if sampler.calls % 4 == 0:
+                    sampler.sample_threads(c.spec.name, c.proc.pid)
 
         def spawn(bench, spec, *args, **kw):
             child = sampler._orig_spawn(bench, spec, *args, **kw)
@@ -189,6 +220,12 @@ def main() -> int:
                     f"{100 * sec / total if total else 0:.0f} % | "
                     f"{rss / 1024 if rss else float('nan'):.0f} |")
     rows.append(f"| **total** | {total:.2f} | {total / sim if sim else 0:.4f} | 100 % | |")
+    rows += ["", "CPU s by thread (sampled every ~0.3 s, so a little under the totals; "
+             "the name is the OS thread's: Python 3.11 threads keep the process's (`python*`, "
+             "summed), the others are Zenoh's runtime, in Rust, and JSBSim's):", ""]
+    for name in sorted(cpu, key=lambda n: -cpu[n]):
+        parts = [f"{t} {sec:.1f}" for t, sec in s.by_thread(name) if sec >= 0.05]
+        rows.append(f"- {name}: {', '.join(parts) or '-'}")
     for name, (n_samples, top, idle) in sorted(profiles.items()):
         if not n_samples:
             continue

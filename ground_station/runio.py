@@ -66,20 +66,26 @@ class Geometry:
         rw = self.runway
         if rw is None:
             return None
-        thr = self.geodetic_to_enu(math.radians(rw.threshold_lat_deg),
-                                   math.radians(rw.threshold_lon_deg), rw.threshold_alt_m)
-        d = np.asarray(enu_m, float) - thr
+        d = np.asarray(enu_m, float) - self._threshold_enu
         hdg = math.radians(rw.heading_true_deg)
         along = d[:, 0] * math.sin(hdg) + d[:, 1] * math.cos(hdg)  # along the landing direction
         cross = d[:, 0] * math.cos(hdg) - d[:, 1] * math.sin(hdg)  # right of the centreline
         return -along, cross, d[:, 2]
 
+    @functools.cached_property
+    def _threshold_enu(self) -> np.ndarray:
+        """The runway threshold in the tangent plane, computed once (the live monitor places
+        every GLOBAL_POSITION_INT against it, 50 Hz)."""
+        rw = self.runway
+        assert rw is not None  # noqa: S101 -- callers return None without a runway first
+        return self.geodetic_to_enu(math.radians(rw.threshold_lat_deg),
+                                    math.radians(rw.threshold_lon_deg), rw.threshold_alt_m)
+
     def runway_outline_enu(self) -> np.ndarray | None:
         rw = self.runway
         if rw is None:
             return None
-        thr = self.geodetic_to_enu(math.radians(rw.threshold_lat_deg),
-                                   math.radians(rw.threshold_lon_deg), rw.threshold_alt_m)
+        thr = self._threshold_enu
         hdg = math.radians(rw.heading_true_deg)
         u = np.array([math.sin(hdg), math.cos(hdg)])
         r = np.array([math.cos(hdg), -math.sin(hdg)])

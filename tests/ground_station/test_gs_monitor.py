@@ -170,3 +170,24 @@ def test_geometry_ecef_to_enu_equals_the_frames_function_bit_for_bit():
         want = frames.ecef_to_enu(p, geo.origin_lat_rad, geo.origin_lon_rad, geo.origin_alt_m)
         assert np.array_equal(geo.ecef_to_enu(p), want)
         assert np.array_equal(geo.ecef_to_enu(tuple(p)), want)
+
+
+def test_runway_frame_with_the_cached_threshold_equals_a_fresh_one():
+    import math as m
+
+    import numpy as np
+
+    geo = Geometry.from_scenario(load_scenario("approach"))
+    rw = geo.runway
+    thr = frames.ecef_to_enu(
+        frames.geodetic_to_ecef(m.radians(rw.threshold_lat_deg), m.radians(rw.threshold_lon_deg),
+                                rw.threshold_alt_m),
+        geo.origin_lat_rad, geo.origin_lon_rad, geo.origin_alt_m)
+    enu = np.random.default_rng(2).normal(0.0, 3000.0, (50, 3))
+    hdg = m.radians(rw.heading_true_deg)
+    d = enu - thr
+    want = (-(d[:, 0] * m.sin(hdg) + d[:, 1] * m.cos(hdg)),
+            d[:, 0] * m.cos(hdg) - d[:, 1] * m.sin(hdg), d[:, 2])
+    for _ in range(2):  # the second call uses the cached threshold
+        got = geo.runway_frame(enu)
+        assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
