@@ -240,18 +240,19 @@ class Monitor:
 def _subscribe_bench(session, state: LiveState, done: threading.Event):
     """Truth (for errors; the ground station may see truth), the clock's Done and node events."""
     from archytas.contracts import keys
-    from archytas.contracts.truth import TruthDecodeError, decode_truth
+    from archytas.contracts.truth import TruthDecodeError, decode_truth_block
     from archytas.gpstime import SECONDS_PER_WEEK
 
     def on_truth(sample) -> None:
         try:
-            s = decode_truth(sample.payload.to_bytes())
+            block = decode_truth_block(sample.payload.to_bytes())  # fast mode: several samples
         except TruthDecodeError:
             return
-        try:
-            state.on_truth(s.gps_week * SECONDS_PER_WEEK + s.gps_tow_s, s.pos_ecef_m)
-        except Exception as exc:  # noqa: BLE001 -- one sample never stops the monitor
-            state.note_failure("truth", exc)
+        for s in block:
+            try:
+                state.on_truth(s.gps_week * SECONDS_PER_WEEK + s.gps_tow_s, s.pos_ecef_m)
+            except Exception as exc:  # noqa: BLE001 -- one sample never stops the monitor
+                state.note_failure("truth", exc)
 
     def on_log(sample) -> None:
         try:

@@ -92,3 +92,79 @@ def test_writer_process_writes_the_contracts_csv(approach_run, tmp_path):
         cw.writerow(csv_row(st))
     with open(tmp_path / "truth.csv", newline="") as fh:
         assert fh.read() == want.getvalue()
+
+
+def test_a_fast_mode_block_is_its_samples_back_to_back(approach_run):
+    from archytas.contracts.truth import TRUTH_BLOCK_MAX, decode_truth_block, split_truth_block
+
+    states = list(approach_run["some"])[:12]
+    one = [encode_truth(st) for st in states]
+    block = b"".join(one)
+    assert split_truth_block(block) == one  # each record byte for byte a one-sample put
+    assert decode_truth_block(block) == states
+    assert split_truth_block(one[0]) == [one[0]]  # realtime: one sample a put
+    for bad in (b"", block[:-1], one[0] * (TRUTH_BLOCK_MAX + 1)):
+        with pytest.raises(TruthDecodeError):
+            split_truth_block(bad)
+    with pytest.raises(TruthDecodeError, match="magic"):
+        decode_truth_block(one[0] + b"XTRU" + one[1][4:])
+
+
+def test_the_truth_loop_takes_blocks_and_acks_every_sample(approach_run):
+    """node_loop.run_truth_loop on a fake session: a block is processed sample by sample, each
+    acked as one-sample puts would be, a bad record counted and skipped."""
+    from archytas.contracts import keys
+    from archytas.contracts.clock import Ack, Done
+    from archytas.node_loop import run_truth_loop
+
+    class _Payload:
+        def __init__(self, b):
+            self.b = b
+
+        def to_bytes(self):
+            return self.b
+
+    class _Sample:
+        def __init__(self, b):
+            self.payload = _Payload(b)
+
+    class _Handle:
+        def put(self, b):
+            acks.append(Ack.decode(b).sim_time_s)
+
+        def undeclare(self):
+            pass
+
+    acks: list[float] = []
+    subs: dict[str, object] = {}
+
+    class _Session:
+        def declare_subscriber(self, key, cb):
+            subs[key] = cb
+            return _Handle()
+
+        def declare_publisher(self, key, **kw):
+            return _Handle()
+
+    states = list(approach_run["some"])[:6]
+    recs = [encode_truth(st) for st in states]
+    bad = b"XTRU" + recs[2][4:]
+    seen: list[float] = []
+
+    def feed():
+        subs[keys.TRUTH](_Sample(b"".join(recs[:2] + [bad] + recs[3:5])))
+        subs[keys.TRUTH](_Sample(recs[5]))
+        subs[keys.CLOCK_DONE](_Sample(Done(states[5].t_s, "end").encode()))
+
+    import threading
+
+    th = threading.Timer(0.3, feed)
+    th.start()
+    stats = run_truth_loop(_Session(), "t", True, lambda ts: seen.append(ts.t_s),
+                           ack_period_s=1e-9, idle_timeout_s=10.0)
+    th.join()
+    want = [st.t_s for i, st in enumerate(states) if i != 2]
+    assert seen == want and stats["truth_samples"] == 5 and stats["truth_rejected"] == 1
+    got = [a for a in acks if a >= 0]  # READY (-1) left out
+    # each sample, then the final one (forced at the end; a heartbeat may repeat it)
+    assert got[:len(want)] == want and set(got[len(want):]) == {want[-1]}

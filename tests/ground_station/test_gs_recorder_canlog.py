@@ -83,3 +83,44 @@ def test_recv_records_takes_the_same_frames_as_recv():
     finally:
         for bus in (tx, a, b):
             bus.shutdown()
+
+
+def test_a_truth_block_is_recorded_as_its_samples(tmp_path):
+    """truth.bin from a fast-mode block: the records one-sample puts would have left, acked at
+    the newest; a put that is not whole records is kept as it came and counted."""
+    from archytas.contracts.truth import TRUTH_SIZE_BYTES
+    from archytas.node import NodeContext
+    from archytas.scenario import load_scenario
+    from ground_station.recorder import Recorder
+
+    class _S:
+        def __init__(self, b):
+            self.payload = type("P", (), {"to_bytes": lambda _self: b})()
+
+    class _Client:
+        def __init__(self):
+            self.acks = []
+
+        def ack(self, t, force=False):
+            self.acks.append(t)
+
+    import struct
+
+    from archytas.contracts.truth import MAGIC, TRUTH_SCHEMA_VERSION
+
+    def rec(t):  # a record with t_s = t (the rest zero)
+        body = bytearray(TRUTH_SIZE_BYTES)
+        struct.pack_into("<4sHd", body, 0, MAGIC, TRUTH_SCHEMA_VERSION, t)
+        return bytes(body)
+
+    ctx = NodeContext("recorder", load_scenario("approach"), tmp_path, "tcp/127.0.0.1:1", True)
+    r = Recorder(ctx)
+    r.client = _Client()
+    block = [rec(0.005 * k) for k in range(10)]
+    r.on_truth(_S(b"".join(block)))
+    r.on_truth(_S(rec(0.05)))
+    r.on_truth(_S(b"junk"))
+    rep = r.close()
+    assert r.client.acks == [0.045, 0.05]
+    assert rep["wires"]["truth"]["samples"] == 12 and rep["wires"]["truth"]["undecodable"] == 1
+    assert list(wirelog.iter_truth_bin(tmp_path / wirelog.TRUTH_BIN))[:11] == block + [rec(0.05)]
