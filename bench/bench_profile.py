@@ -124,6 +124,21 @@ class _Sampler:
                 p.wait(5)
 
 
+def yardstick_s() -> float:
+    """CPU s of a fixed pure-Python loop (best of 3): how fast a CPU second is right now.  On
+    a shared machine a process's CPU seconds for the same work grow with the load (caches,
+    hyper-threads), so runs are compared with their CPU divided by this (both arms of a pair
+    measured the same way)."""
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.process_time()
+        x = 0
+        for i in range(2_000_000):
+            x += i * i
+        best = min(best, time.process_time() - t0)
+    return best
+
+
 def _frame_name(frame: str) -> str:
     # py-spy raw frames: "function (path/to/module.py:line)"; keep the function and the file
     # relative to the venv / repository so the table stays readable
@@ -180,6 +195,7 @@ def main() -> int:
     p.add_argument("--keep", type=Path, default=None,
                    help="keep the run folder (and py-spy's raw stacks) in this new folder")
     a = p.parse_args()
+    yard0 = yardstick_s()
     with tempfile.TemporaryDirectory() as tmp_dir:
         tmp = a.keep if a.keep is not None else Path(tmp_dir)
         spy_dir = tmp / "spy" if a.py_spy else None
@@ -197,6 +213,7 @@ def main() -> int:
         launcher.run_replays = orig_replays
         spies = [(name, out) for name, _, out in s.spies]
         profiles = {name: top_functions(out, a.top) for name, out in spies}
+    yard = (yard0 + yardstick_s()) / 2
     sim = float(rep.get("sim_duration_s") or 0.0)
     whole = wall
     wall = float(rep.get("wall_s") or wall)  # the bench itself; the replays come after it
@@ -215,7 +232,9 @@ def main() -> int:
         f"the scenario's replays after it: {whole - wall:.1f} s; no evaluation; load average "
         f"{load:.1f} at the end): **{sim / wall if wall else 0:.1f}x real time**; "
         f"CPU {total:.1f} s = **{total / sim if sim else 0:.3f} CPU-s per sim-s**; "
-        f"CAN frames sent {sent}, received by the nav computer {got}",
+        f"CAN frames sent {sent}, received by the nav computer {got}; yardstick (a fixed "
+        f"Python loop, before and after) {1000 * yard:.0f} CPU-ms: CPU / yardstick = "
+        f"**{total / yard:.0f}**",
         "",
         "| node | CPU s | CPU-s per sim-s | share | peak RSS MB |",
         "| --- | ---: | ---: | ---: | ---: |",
