@@ -84,22 +84,14 @@ class LockstepGate:
         with self._cv:
             return min((self._acks.get(n, READY) for n in self.nodes), default=float("inf"))
 
-    def _behind(self, need: float) -> bool:  # under self._cv
-        # a READY node counts as having processed t = 0, so the first window of truth can flow
-        return min((max(self._acks[n], 0.0) if n in self._acks else READY for n in self.nodes),
-                   default=need) < need - 1e-6  # 1 us: acks made from GPS seconds
-
-    def reached(self, sim_time_s: float) -> bool:
-        """Whether ``wait_until(sim_time_s)`` would return at once (no blocking)."""
-        with self._cv:
-            return not self._behind(sim_time_s - self.window_s)
-
     def wait_until(self, sim_time_s: float, stall_timeout_s: float = 30.0) -> None:
         """Block until every node has acknowledged ``sim_time_s - window``."""
         need = sim_time_s - self.window_s
         deadline = time.monotonic() + stall_timeout_s
+        # a READY node counts as having processed t = 0, so the first window of truth can flow
         with self._cv:
-            while self._behind(need):
+            while min((max(self._acks[n], 0.0) if n in self._acks else READY for n in self.nodes),
+                      default=need) < need - 1e-6:  # 1 us: acks made from GPS seconds
                 left = deadline - time.monotonic()
                 if left <= 0:
                     lag = {n: self._acks.get(n, READY) for n in self.nodes}

@@ -17,12 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from archytas.contracts import keys
-from archytas.contracts.truth import (
-    TruthDecodeError,
-    TruthState,
-    decode_truth,
-    split_truth_block,
-)
+from archytas.contracts.truth import TruthDecodeError, TruthState, decode_truth
 from archytas.gpstime import SECONDS_PER_WEEK
 
 
@@ -155,20 +150,14 @@ def _truth_loop(session, node: str, on_truth: Callable[[TruthState], None],
                 continue
             last_activity = time.monotonic()
             try:
-                records = split_truth_block(payload)  # one sample, or a fast-mode block
+                ts = decode_truth(payload)
             except TruthDecodeError:
                 stats["truth_rejected"] += 1
                 continue
-            for rec in records:
-                try:
-                    ts = decode_truth(rec)
-                except TruthDecodeError:
-                    stats["truth_rejected"] += 1
-                    continue
-                on_truth(ts)
-                stats["truth_samples"] += 1
-                stats["last_sim_t_s"] = ts.t_s
-                client.ack(ts.t_s)
+            on_truth(ts)
+            stats["truth_samples"] += 1
+            stats["last_sim_t_s"] = ts.t_s
+            client.ack(ts.t_s)
     finally:
         client.ack(stats["last_sim_t_s"] or 0.0, force=True)
         sub.undeclare()

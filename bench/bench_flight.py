@@ -21,8 +21,6 @@ import threading
 import time
 from pathlib import Path
 
-from archytas.contracts.truth import TRUTH_SIZE_BYTES
-
 REPO = Path(__file__).resolve().parents[1]
 
 GOAL_RT = 100.0
@@ -83,9 +81,7 @@ def bench_node(name: str) -> None:
         assert "router listening" in router.stdout.readline()
         session = open_client(ep)
         count = [0]
-        sub = session.declare_subscriber(  # samples, not puts (fast mode puts blocks of them)
-            keys.TRUTH, lambda s: count.__setitem__(
-                0, count[0] + len(s.payload.to_bytes()) // TRUTH_SIZE_BYTES))
+        sub = session.declare_subscriber(keys.TRUTH, lambda s: count.__setitem__(0, count[0] + 1))
         with tempfile.TemporaryDirectory() as run_dir:
             node = subprocess.Popen(
                 [

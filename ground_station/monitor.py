@@ -240,19 +240,18 @@ class Monitor:
 def _subscribe_bench(session, state: LiveState, done: threading.Event):
     """Truth (for errors; the ground station may see truth), the clock's Done and node events."""
     from archytas.contracts import keys
-    from archytas.contracts.truth import TruthDecodeError, decode_truth_block
+    from archytas.contracts.truth import TruthDecodeError, decode_truth
     from archytas.gpstime import SECONDS_PER_WEEK
 
     def on_truth(sample) -> None:
         try:
-            block = decode_truth_block(sample.payload.to_bytes())  # fast mode: several samples
+            s = decode_truth(sample.payload.to_bytes())
         except TruthDecodeError:
             return
-        for s in block:
-            try:
-                state.on_truth(s.gps_week * SECONDS_PER_WEEK + s.gps_tow_s, s.pos_ecef_m)
-            except Exception as exc:  # noqa: BLE001 -- one sample never stops the monitor
-                state.note_failure("truth", exc)
+        try:
+            state.on_truth(s.gps_week * SECONDS_PER_WEEK + s.gps_tow_s, s.pos_ecef_m)
+        except Exception as exc:  # noqa: BLE001 -- one sample never stops the monitor
+            state.note_failure("truth", exc)
 
     def on_log(sample) -> None:
         try:

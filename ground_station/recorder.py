@@ -24,7 +24,7 @@ from archytas.bus.can_bus import open_can_bus
 from archytas.bus.zenoh_bus import open_client
 from archytas.clock import LockstepClient
 from archytas.contracts import keys
-from archytas.contracts.truth import TruthDecodeError, split_truth_block, truth_t_s
+from archytas.contracts.truth import TruthDecodeError, truth_t_s
 from archytas.node import NodeContext, run_node
 from archytas.runio import describe_os_error, on_stop_signals
 
@@ -89,32 +89,23 @@ class Recorder:
         self.stop.set()
 
     def on_truth(self, sample) -> None:
-        """One put: a sample, or a block of them (fast mode), each written to truth.bin as its
-        own record (the file is what one-sample puts would have left), then the newest acked."""
         payload = sample.payload.to_bytes()
         try:
-            records = split_truth_block(payload)
+            t = truth_t_s(payload)
         except TruthDecodeError:
-            records = [payload]  # recorded as it came, counted undecodable
-        newest = None
+            self.bad_truth += 1
+            t = None
         with self._locks["truth"]:
-            for rec in records:
-                try:
-                    t = truth_t_s(rec)
-                except TruthDecodeError:
-                    self.bad_truth += 1
-                    t = None
-                try:
-                    self.truth.write(rec)
-                except OSError as exc:  # not acked: what was not recorded must not be passed
-                    self._failed(wirelog.TRUTH_BIN, exc)
-                    return
-                if t is not None:
-                    self.last_truth_t_s = max(self.last_truth_t_s, t)
-                    newest = t
+            try:
+                self.truth.write(payload)
+            except OSError as exc:  # not acked: what was not recorded must not be passed
+                self._failed(wirelog.TRUTH_BIN, exc)
+                return
+            if t is not None:
+                self.last_truth_t_s = max(self.last_truth_t_s, t)
         self.last_activity = time.monotonic()
-        if newest is not None and self.client is not None:
-            self.client.ack(newest)
+        if t is not None and self.client is not None:
+            self.client.ack(t)
 
     def on_ubx(self, sample) -> None:
         with self._locks["ubx"]:

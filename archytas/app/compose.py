@@ -220,7 +220,7 @@ def probe(endpoint: str | None, out: Path, timeout_s: float,
     from archytas.bus.zenoh_bus import open_client
     from archytas.contracts import keys
     from archytas.contracts.clock import Done
-    from archytas.contracts.truth import decode_truth_block
+    from archytas.contracts.truth import decode_truth
 
     cv = threading.Condition()
     stats = {"samples": 0, "decode_errors": 0, "first_t_s": None, "last_t_s": None,
@@ -229,19 +229,18 @@ def probe(endpoint: str | None, out: Path, timeout_s: float,
 
     def on_truth(sample) -> None:
         try:
-            block = decode_truth_block(sample.payload.to_bytes())  # fast mode: several a put
+            st = decode_truth(sample.payload.to_bytes())
         except ValueError:
             with cv:
                 stats["decode_errors"] += 1
             return
+        t = float(st.t_s)
         with cv:
-            for st in block:
-                t = float(st.t_s)
-                if stats["last_t_s"] is not None and t <= stats["last_t_s"]:
-                    stats["non_increasing"] += 1
-                stats["samples"] += 1
-                stats["first_t_s"] = t if stats["first_t_s"] is None else stats["first_t_s"]
-                stats["last_t_s"] = t if stats["last_t_s"] is None else max(stats["last_t_s"], t)
+            if stats["last_t_s"] is not None and t <= stats["last_t_s"]:
+                stats["non_increasing"] += 1
+            stats["samples"] += 1
+            stats["first_t_s"] = t if stats["first_t_s"] is None else stats["first_t_s"]
+            stats["last_t_s"] = t if stats["last_t_s"] is None else max(stats["last_t_s"], t)
             cv.notify_all()
 
     def on_done(sample) -> None:

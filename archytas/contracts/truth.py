@@ -1,11 +1,8 @@
 """Truth contract: the flight-dynamics node's state, one schema, versioned.
 
-Published on ``keys.TRUTH`` at the flight-dynamics rate (200 Hz default), little-endian binary
-records: ``b"ATRU"``, ``uint16 version``, then the fields below in order (``int`` -> int32,
-``float`` -> float64, vectors -> 3 x float64, ``bool`` -> uint8).  A Zenoh put carries one record
-in realtime mode and 1 to ``TRUTH_BLOCK_MAX`` consecutive records back to back in fast mode
-(a block: fewer puts, router hops and subscriber wake-ups; ``split_truth_block`` and
-``decode_truth_block`` read both).  Each record is what a one-sample put carries, byte for byte.
+Published on ``keys.TRUTH`` at the flight-dynamics rate (200 Hz default), one sample per Zenoh
+put, little-endian binary: ``b"ATRU"``, ``uint16 version``, then the fields below in order
+(``int`` -> int32, ``float`` -> float64, vectors -> 3 x float64, ``bool`` -> uint8).
 
 Frames and conventions (units and frames are in the names):
 - ``*_ecef_*``: WGS-84 Earth-centred Earth-fixed.
@@ -166,28 +163,6 @@ def truth_t_s(payload: bytes) -> float:
     """The sample's ``t_s`` alone, with ``decode_truth``'s checks (a recorder needs no more)."""
     _check(payload)
     return float(_T_S.unpack_from(payload, _HEAD.size)[0])
-
-
-TRUTH_BLOCK_MAX = 64  # records a put may carry (fast mode)
-
-
-def split_truth_block(payload: bytes) -> list[bytes]:
-    """The records of one put (one in realtime mode, up to ``TRUTH_BLOCK_MAX`` in fast mode).
-    Raises ``TruthDecodeError`` when the length is not a whole number of records; each record's
-    magic and version are checked by ``decode_truth`` / ``truth_t_s``."""
-    n, rest = divmod(len(payload), TRUTH_SIZE_BYTES)
-    if rest or not 0 < n <= TRUTH_BLOCK_MAX:
-        raise TruthDecodeError(f"a truth put must be 1 to {TRUTH_BLOCK_MAX} samples of "
-                               f"{TRUTH_SIZE_BYTES} bytes, got {len(payload)} bytes")
-    if n == 1:
-        return [payload]
-    size = TRUTH_SIZE_BYTES
-    return [payload[i:i + size] for i in range(0, n * size, size)]
-
-
-def decode_truth_block(payload: bytes) -> list[TruthState]:
-    """Every sample of one put, in order (``TruthDecodeError`` if any record is bad)."""
-    return [decode_truth(rec) for rec in split_truth_block(payload)]
 
 
 def decode_truth_reference(payload: bytes) -> TruthState:

@@ -6,11 +6,7 @@
 
 - ``fast`` (lockstep, contracts.clock): waits until every lockstep node has said READY, then
   before publishing sample t waits until every node has acknowledged t - LOCKSTEP_WINDOW_S.
-  The samples, and so every node's inputs, are fixed by the scenario and its seed.  Truth goes
-  out in blocks of up to ``TRUTH_BLOCK_SAMPLES`` consecutive samples a put (the contract's
-  fast-mode blocks; an eighth of the puts, router hops and subscriber wake-ups), and a block is
-  published early whenever the clock is about to wait for an ack: no sample is ever held while
-  the clock waits, so a block cannot stall the lockstep.
+  The samples, and so every node's inputs, are fixed by the scenario and its seed.
 - ``realtime``: sample t is published at wall instant start + t (paced against one start
   instant, so it does not drift); acks are ignored.
 
@@ -48,10 +44,6 @@ DONE_SPACING_S = 0.1
 # User-Mode Linux guest with one CPU, a loaded CI machine) sets them longer in the environment
 STALL_LIMIT_S = 30.0
 READY_TIMEOUT_S = 60.0
-# fast mode: 40 ms of 200 Hz truth a put, 2584 bytes: under Zenoh's 3072-byte threshold above
-# which a put goes through its shared-memory pool (16 MB mapped into every process, watchdog
-# threads: measured +15-35 MB RSS a node and more CPU with blocks of 10)
-TRUTH_BLOCK_SAMPLES = 8
 
 
 def _env_seconds(name: str, default: float) -> float:
@@ -155,14 +147,6 @@ def run(
     t_s = 0.0
     writer = CsvWriterProcess(ctx.run_dir / "truth.csv")
     wall0 = time.monotonic()
-    block: list[bytes] = []  # samples not yet put (fast mode)
-    block_n = TRUTH_BLOCK_SAMPLES if ctx.lockstep else 1
-
-    def put_block() -> None:
-        if block:
-            pub.put(block[0] if len(block) == 1 else b"".join(block))
-            block.clear()
-
     try:
         st = sim.state
         next_progress = 0.0
@@ -176,8 +160,6 @@ def run(
                 t_s = st.t_s
                 if gate is not None:
                     if t_s >= window - 1e-9:  # READY (-1) only clears samples before the window
-                        if block and not gate.reached(t_s):
-                            put_block()  # never wait while holding samples the nodes need
                         _wait_acks(gate, t_s, stop)
                         if stop.is_set():
                             break
@@ -187,9 +169,7 @@ def run(
                         break
                 payload = truth_contract.encode_truth_fast(st)
                 writer.write(payload)
-                block.append(payload)
-                if len(block) >= block_n:
-                    put_block()
+                pub.put(payload)
                 samples += 1
                 if t_s >= next_progress - 1e-9:
                     _log(
@@ -201,7 +181,6 @@ def run(
         except TimeoutError as exc:
             _log(f"ERROR: {exc}")
             reason, rc = "lockstep stalled", 1
-        put_block()  # the last samples, before Done
     finally:
         wall_s = time.monotonic() - wall0  # the clock's own run (realtime_factor)
         if writer.close() != 0:

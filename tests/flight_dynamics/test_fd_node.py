@@ -15,14 +15,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import zenoh
 
 from archytas.app.launcher import free_port
 from archytas.bus.zenoh_bus import open_client
 from archytas.clock import LockstepClient
 from archytas.contracts import keys
 from archytas.contracts.clock import LOCKSTEP_WINDOW_S, Done
-from archytas.contracts.truth import decode_truth_block
+from archytas.contracts.truth import decode_truth
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
@@ -81,7 +80,6 @@ class _Listener:
 
     def __init__(self, session):
         self.q: queue.Queue = queue.Queue()
-        self.blocks: list[int] = []  # samples per put
         self.done = threading.Event()
         self.final: Done | None = None
         self._subs = [
@@ -90,11 +88,7 @@ class _Listener:
         ]
 
     def _on_truth(self, sample) -> None:
-        now = time.monotonic()
-        block = decode_truth_block(sample.payload.to_bytes())  # fast mode: several a put
-        self.blocks.append(len(block))
-        for st in block:
-            self.q.put((now, st.t_s))
+        self.q.put((time.monotonic(), decode_truth(sample.payload.to_bytes()).t_s))
 
     def _on_done(self, sample) -> None:
         self.final = Done.decode(sample.payload.to_bytes())
@@ -142,7 +136,6 @@ def test_realtime_mode_keeps_sim_time_on_the_wall_clock(router, tmp_path):
     # nothing lost, in order: 200 Hz of sim time
     assert len(sim) == int(duration * 200) + 1
     assert np.allclose(np.diff(sim), DT, atol=1e-9)
-    assert set(lis.blocks) == {1}  # realtime: one sample a put, each on its own wall instant
     # paced: the offset wall - sim drifts by less than 1 % of the elapsed time (medians of the
     # first and last 0.5 s, so that delivery jitter on a loaded machine does not count)
     lag = wall - sim
@@ -199,24 +192,8 @@ def test_fast_mode_waits_for_the_slowest_lockstep_node(router, tmp_path):
         session.close()
     assert rc == 0, out
     assert seen == expected and lis.q.empty()  # all of them, and no more
-    # fast mode: blocks of consecutive samples, none larger than the node's block
-    from emulators.flight_dynamics.node import TRUTH_BLOCK_SAMPLES
-
-    assert 1 < max(lis.blocks) <= TRUTH_BLOCK_SAMPLES and sum(lis.blocks) == expected
     assert lis.final is not None and lis.final.final_sim_time_s == pytest.approx(duration)
     assert len((tmp_path / "truth.csv").read_text().splitlines()) == seen + 1
-
-
-def test_a_truth_block_stays_under_zenohs_shared_memory_threshold():
-    """Above the threshold Zenoh moves a put through its shared-memory pool (mapped into every
-    node); the blocks are sized to stay below it with Zenoh's default configuration."""
-    from archytas.contracts.truth import TRUTH_BLOCK_MAX, TRUTH_SIZE_BYTES
-    from emulators.flight_dynamics.node import TRUTH_BLOCK_SAMPLES
-
-    shm = json.loads(zenoh.Config().get_json("transport/shared_memory"))
-    threshold = shm["transport_optimization"]["message_size_threshold"]
-    assert TRUTH_BLOCK_SAMPLES * TRUTH_SIZE_BYTES < threshold
-    assert TRUTH_BLOCK_SAMPLES <= TRUTH_BLOCK_MAX
 
 
 def test_sigterm_stops_cleanly_with_done_and_report(router, tmp_path):
