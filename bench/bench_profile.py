@@ -190,6 +190,8 @@ def main() -> int:
     p.add_argument("--top", type=int, default=8)
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "profile.md")
     p.add_argument("--no-write", action="store_true")
+    p.add_argument("--replays", action="store_true",
+                   help="also run the scenario's nav.replays after the bench (as `archytas run`)")
     p.add_argument("--keep", type=Path, default=None,
                    help="keep the run folder (and py-spy's raw stacks) in this new folder")
     a = p.parse_args()
@@ -199,12 +201,16 @@ def main() -> int:
         spy_dir = tmp / "spy" if a.py_spy else None
         if spy_dir is not None:
             spy_dir.mkdir(parents=True)
+        orig_replays = launcher.run_replays
+        if not a.replays:  # the bench's own processes only: the replays are bench_nav_replay's
+            launcher.run_replays = lambda *args, **kw: {}
         with _Sampler(spy_dir) as s:
             t0 = time.perf_counter()
             rep = launcher.run(a.scenario, tmp / "run",
                                {"duration_s": a.duration, "seed": a.seed},
                                progress=False, evaluate=False)
             wall = time.perf_counter() - t0
+        launcher.run_replays = orig_replays
         spies = [(name, out) for name, _, out in s.spies]
         profiles = {name: top_functions(out, a.top) for name, out in spies}
     yard = (yard0 + yardstick_s()) / 2
