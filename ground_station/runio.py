@@ -7,6 +7,7 @@ Everything comes back as numpy arrays keyed by column name; missing optional fil
 from __future__ import annotations
 
 import csv
+import functools
 import math
 from collections import Counter
 from dataclasses import dataclass
@@ -43,9 +44,18 @@ class Geometry:
                    sc.flight_plan.runway, sc.flight_plan.glide_path_deg, sc.time.start_gps.seconds,
                    sc.nav.operation)
 
+    @functools.cached_property
+    def _enu(self) -> tuple[np.ndarray, np.ndarray]:
+        """The tangent plane's origin (ECEF) and ECEF->ENU rotation (transposed), computed once:
+        the live monitor converts every truth sample (200 Hz)."""
+        return (frames.geodetic_to_ecef(self.origin_lat_rad, self.origin_lon_rad,
+                                        self.origin_alt_m),
+                frames.ecef_to_enu_matrix(self.origin_lat_rad, self.origin_lon_rad).T)
+
     def ecef_to_enu(self, pos_ecef_m: np.ndarray) -> np.ndarray:
-        return frames.ecef_to_enu(pos_ecef_m, self.origin_lat_rad, self.origin_lon_rad,
-                                  self.origin_alt_m)
+        """``frames.ecef_to_enu`` about the origin, the same operations on the same values."""
+        origin, rot_t = self._enu
+        return (np.asarray(pos_ecef_m, dtype=float) - origin) @ rot_t
 
     def geodetic_to_enu(self, lat_rad, lon_rad, alt_m) -> np.ndarray:
         return self.ecef_to_enu(frames.geodetic_to_ecef(lat_rad, lon_rad, alt_m))
@@ -56,20 +66,26 @@ class Geometry:
         rw = self.runway
         if rw is None:
             return None
-        thr = self.geodetic_to_enu(math.radians(rw.threshold_lat_deg),
-                                   math.radians(rw.threshold_lon_deg), rw.threshold_alt_m)
-        d = np.asarray(enu_m, float) - thr
+        d = np.asarray(enu_m, float) - self._threshold_enu
         hdg = math.radians(rw.heading_true_deg)
         along = d[:, 0] * math.sin(hdg) + d[:, 1] * math.cos(hdg)  # along the landing direction
         cross = d[:, 0] * math.cos(hdg) - d[:, 1] * math.sin(hdg)  # right of the centreline
         return -along, cross, d[:, 2]
 
+    @functools.cached_property
+    def _threshold_enu(self) -> np.ndarray:
+        """The runway threshold in the tangent plane, computed once (the live monitor places
+        every GLOBAL_POSITION_INT against it, 50 Hz)."""
+        rw = self.runway
+        assert rw is not None  # noqa: S101 -- callers return None without a runway first
+        return self.geodetic_to_enu(math.radians(rw.threshold_lat_deg),
+                                    math.radians(rw.threshold_lon_deg), rw.threshold_alt_m)
+
     def runway_outline_enu(self) -> np.ndarray | None:
         rw = self.runway
         if rw is None:
             return None
-        thr = self.geodetic_to_enu(math.radians(rw.threshold_lat_deg),
-                                   math.radians(rw.threshold_lon_deg), rw.threshold_alt_m)
+        thr = self._threshold_enu
         hdg = math.radians(rw.heading_true_deg)
         u = np.array([math.sin(hdg), math.cos(hdg)])
         r = np.array([math.cos(hdg), -math.sin(hdg)])
