@@ -41,6 +41,7 @@ from nav_computer.estimators.config import EstimatorConfig
 from nav_computer.estimators.ekf import EkfEstimator
 from nav_computer.estimators.ekf.fuse import pseudorange_jacobian
 from nav_computer.estimators.ekf.predict import P_, V_, N
+from nav_computer.estimators.geometry import consider_position_cov, ranges_los
 from nav_computer.estimators.hatch import L1_WAVELENGTH_M
 from nav_computer.estimators.rtk.ambiguity import resolve
 from nav_computer.estimators.rtk.fuse import condition_on_integers, dd_model, vector_update
@@ -62,6 +63,7 @@ class RtkEstimator(EkfEstimator):
         self._amb_m: list[float] = []
         self._fix_dx: np.ndarray | None = None  # fixed minus float error state, last epoch
         self._fix_p: np.ndarray | None = None
+        self._fix_consider = np.zeros((3, 3))  # the carrier's correlated part, while fixed
         self._fix_streak = 0
         self._held = False
         self.fix_state = "none"  # "none" | "float" | "fixed"
@@ -282,6 +284,14 @@ class RtkEstimator(EkfEstimator):
             self._set_state(t, "float", 0, fix.ratio)
             return
         self._fix_dx, self._fix_p = dx_fix, p_fix
+        # the fixed solution's covariance treats the carrier's correlated residuals (the
+        # atmosphere over the baseline) as white; their snapshot projection is added as a
+        # consider term, as the EKF does for the code (geometry.consider_position_cov)
+        _, _, ant, sat_enu = self._geometry(live)
+        _, los = ranges_los(ant, sat_enu)
+        sc = np.array([s.carrier_sd_corr_sigma_m for s in live])
+        sw = np.array([math.hypot(s.carrier_sd_sigma_m, s.carrier_sd_corr_sigma_m) for s in live])
+        self._fix_consider = consider_position_cov(los, sw, sc)
         self._fix_streak += 1
         self.stats["fixed_epochs"] += 1
         if self._first_fix_s is None:
@@ -332,7 +342,8 @@ class RtkEstimator(EkfEstimator):
             tau = self.cov.pending_s
             dp = self._fix_dx[P_] + tau * self._fix_dx[V_]
             pf = self._fix_p
-            pp = pf[P_, P_] + tau * (pf[P_, V_] + pf[V_, P_]) + tau * tau * pf[V_, V_]
+            pp = pf[P_, P_] + tau * (pf[P_, V_] + pf[V_, P_]) + tau * tau * pf[V_, V_] \
+                + self._fix_consider
             flags.add("rtk_fixed")
             return replace(sol, pos_ecef_m=sol.pos_ecef_m + self.tangent.vec_ecef(dp),
                            vel_ecef_mps=sol.vel_ecef_mps + self.tangent.vec_ecef(
