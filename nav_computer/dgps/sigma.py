@@ -43,29 +43,37 @@ class DgpsSigmaModel:
         return self.components(rover_noise_m, el_rad, base_el_rad, age_var_m2, rover_ecef_m,
                                base_ecef_m)[0]
 
-    def parts(self, el_rad: np.ndarray, base_el_rad: np.ndarray, rover_ecef_m: np.ndarray,
-              base_ecef_m: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The code's airborne multipath (m), the station's ground error squared (m^2) and the
-        atmosphere's decorrelation over the baseline (m, troposphere and ionosphere together;
-        the same for code and carrier)."""
+    def _terms(self, el_rad: np.ndarray, base_el_rad: np.ndarray, rover_ecef_m: np.ndarray,
+               base_ecef_m: np.ndarray | None):
+        """(airborne multipath m, ground error m^2, troposphere m, ionosphere m) of the table
+        above; the last two None without a station position."""
         el_deg = np.degrees(np.maximum(el_rad, 0.0))
         mp_air = 0.13 + 0.53 * np.exp(-el_deg / 10.0)
         bel = np.degrees(np.maximum(base_el_rad, 0.0))
         gnd = (self.gad_a0_m + self.gad_a1_m * np.exp(-bel / self.gad_th0_deg)) ** 2 \
             + self.gad_a2_m**2
-        atm = np.zeros(len(el_deg))
-        if base_ecef_m is not None:
-            _, _, h_r = ecef_to_geodetic(rover_ecef_m)
-            _, _, h_b = ecef_to_geodetic(base_ecef_m)
-            dh = abs(float(h_r) - float(h_b))
-            sin_el = np.sin(np.maximum(el_rad, 0.0))
-            tropo = self.sigma_n * self.h0_m * 1e-6 / np.sqrt(0.002 + sin_el**2) \
-                * (1.0 - math.exp(-dh / self.h0_m))
-            x_m = float(np.linalg.norm(np.asarray(rover_ecef_m) - base_ecef_m))
-            re, hi = 6_378_137.0, 350_000.0
-            fpp = 1.0 / np.sqrt(1.0 - (re * np.cos(el_rad) / (re + hi)) ** 2)
-            atm = np.sqrt(tropo**2 + (fpp * self.sigma_vig_m_per_m * x_m) ** 2)
-        return mp_air, gnd, atm
+        if base_ecef_m is None:
+            return mp_air, gnd, None, None
+        _, _, h_r = ecef_to_geodetic(rover_ecef_m)
+        _, _, h_b = ecef_to_geodetic(base_ecef_m)
+        dh = abs(float(h_r) - float(h_b))
+        sin_el = np.sin(np.maximum(el_rad, 0.0))
+        tropo = self.sigma_n * self.h0_m * 1e-6 / np.sqrt(0.002 + sin_el**2) \
+            * (1.0 - math.exp(-dh / self.h0_m))
+        x_m = float(np.linalg.norm(np.asarray(rover_ecef_m) - base_ecef_m))
+        re, hi = 6_378_137.0, 350_000.0
+        fpp = 1.0 / np.sqrt(1.0 - (re * np.cos(el_rad) / (re + hi)) ** 2)
+        return mp_air, gnd, tropo, fpp * self.sigma_vig_m_per_m * x_m
+
+    def parts(self, el_rad: np.ndarray, base_el_rad: np.ndarray, rover_ecef_m: np.ndarray,
+              base_ecef_m: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The code's airborne multipath (m), the station's ground error squared (m^2) and the
+        atmosphere's decorrelation over the baseline (m, troposphere and ionosphere together;
+        the same for code and carrier)."""
+        mp_air, gnd, tropo, iono = self._terms(el_rad, base_el_rad, rover_ecef_m, base_ecef_m)
+        if tropo is None:
+            return mp_air, gnd, np.zeros(len(mp_air))
+        return mp_air, gnd, np.sqrt(tropo**2 + iono**2)
 
     def components(self, rover_noise_m: np.ndarray, el_rad: np.ndarray, base_el_rad: np.ndarray,
                    age_var_m2: np.ndarray, rover_ecef_m: np.ndarray,
@@ -73,23 +81,10 @@ class DgpsSigmaModel:
         """(total 1-sigma, its time-correlated part): receiver noise and the rate's age term
         are white epoch to epoch; multipath (minutes at the station and on the airframe) and
         the atmosphere's decorrelation (tens of minutes) are not."""
-        el_deg = np.degrees(np.maximum(el_rad, 0.0))
-        mp_air = 0.13 + 0.53 * np.exp(-el_deg / 10.0)
-        bel = np.degrees(np.maximum(base_el_rad, 0.0))
-        gnd = (self.gad_a0_m + self.gad_a1_m * np.exp(-bel / self.gad_th0_deg)) ** 2 \
-            + self.gad_a2_m**2
+        mp_air, gnd, tropo, iono = self._terms(el_rad, base_el_rad, rover_ecef_m, base_ecef_m)
         corr = mp_air**2 + gnd
-        if base_ecef_m is not None:
-            _, _, h_r = ecef_to_geodetic(rover_ecef_m)
-            _, _, h_b = ecef_to_geodetic(base_ecef_m)
-            dh = abs(float(h_r) - float(h_b))
-            sin_el = np.sin(np.maximum(el_rad, 0.0))
-            tropo = self.sigma_n * self.h0_m * 1e-6 / np.sqrt(0.002 + sin_el**2) \
-                * (1.0 - math.exp(-dh / self.h0_m))
-            x_m = float(np.linalg.norm(np.asarray(rover_ecef_m) - base_ecef_m))
-            re, hi = 6_378_137.0, 350_000.0
-            fpp = 1.0 / np.sqrt(1.0 - (re * np.cos(el_rad) / (re + hi)) ** 2)
-            corr = corr + tropo**2 + (fpp * self.sigma_vig_m_per_m * x_m) ** 2
+        if tropo is not None:
+            corr = corr + tropo**2 + iono**2
         total = np.sqrt(2.0 * rover_noise_m**2 + age_var_m2 + self.floor_m**2 + corr)
         return total, np.sqrt(corr)
 
