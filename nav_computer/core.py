@@ -204,13 +204,15 @@ class NavComputer:
                 self.on_clock(float(ts))
         return s
 
-    def on_ubx(self, chunk: bytes) -> None:
+    def on_ubx(self, chunk: bytes, sent_after_s: float | None = None) -> None:
+        """``sent_after_s``: lockstep, the rover's last ack before this chunk (GPS s; horizon
+        rule 6)."""
         for t, m in self.ubx_drv.feed(chunk):
-            self.push_rover(t, m)
+            self.push_rover(t, m, sent_after_s)
 
-    def on_rtcm(self, chunk: bytes) -> None:
+    def on_rtcm(self, chunk: bytes, sent_after_s: float | None = None) -> None:
         for t, m in self.rtcm_drv.feed(chunk):
-            self.push_base(t, m)
+            self.push_base(t, m, sent_after_s)
 
     def _partitioned(self, kind: str, t_s: float) -> bool:
         gate = self.partition
@@ -219,20 +221,29 @@ class NavComputer:
             return True
         return False
 
-    def push_rover(self, t_s: float, msg) -> None:
+    def push_rover(self, t_s: float, msg, sent_after_s: float | None = None) -> None:
         if self._partitioned("rover", t_s):
             return
         if isinstance(msg, RawxEpoch):
             self.watchdog.rover_epochs.push(t_s)
-        self.horizon.push("rover", t_s, msg)
+        self.horizon.push("rover", t_s, msg, sent_after_s)
 
-    def push_base(self, t_s: float, msg) -> None:
+    def push_base(self, t_s: float, msg, sent_after_s: float | None = None) -> None:
         if self._partitioned("base", t_s):
             return
         if isinstance(msg, RtcmObservations):
             self.watchdog.base_epochs.push(t_s)
-        if not self.horizon.push("base", t_s + self.params.nav.base_latency_s, (t_s, msg)):
-            self._late_base(t_s, msg)
+        h = self.horizon
+        if h.push("base", t_s + self.params.nav.base_latency_s, (t_s, msg, False), sent_after_s):
+            return
+        if sent_after_s is not None:
+            # lockstep: counted late, and applied at the horizon at the bench time it was sent
+            # (rule 6): the same place in the stream whatever this process's progress when it
+            # arrived
+            h.push("base", sent_after_s - h.delay_s, (t_s, msg, True))
+            self.fusion["base_items_late_applied"] += 1
+            return
+        self._late_base(t_s, msg)
 
     def _late_base(self, t_s: float, msg) -> None:
         """A base item behind the fusion horizon (delayed corrections): still used
@@ -247,7 +258,7 @@ class NavComputer:
         h = self.horizon
         if h.through_s is None or gps_s > h.through_s:
             h.through_s = gps_s
-            for item in h.pop_ready():
+            for item in h.iter_ready():
                 self._release(item)
 
     def on_imu(self, s: ImuSample) -> None:
@@ -272,7 +283,7 @@ class NavComputer:
             # output first (predicted from the last anchor), then the fusion at the horizon: a
             # GNSS epoch's fusion (~2 ms) never delays the MAVLink of the newest sample
             mav.tick(s.t_s - self.start_gps_s, self.predictor.output, self.status)
-        for item in self.horizon.pop_ready():
+        for item in self.horizon.iter_ready():
             self._release(item)
         if mav is not None and self.imu_drv.samples % 10 == 0:
             mav.poll()
@@ -283,8 +294,8 @@ class NavComputer:
         if item.wire == "imu":
             self._predict(item.payload)
         elif item.wire == "base":
-            t_meas, m = item.payload
-            if self.dgps.on_base_message(m, t_meas):
+            t_meas, m, late = item.payload
+            if self.dgps.on_base_message(m, t_meas, late=late):
                 self.fusion["base_epochs"] += 1
         else:
             m = item.payload
@@ -475,7 +486,7 @@ class NavComputer:
     # ------------------------------------------------------------------ the end
     def finish(self) -> None:
         """Drain the horizon to the newest IMU sample and flush the CSVs."""
-        for item in self.horizon.pop_ready(drain=True):
+        for item in self.horizon.iter_ready(drain=True):
             self._release(item)
         self.files.flush()
         self.wall1 = time.perf_counter()

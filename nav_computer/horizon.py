@@ -24,10 +24,18 @@ Ordering rule (what makes the live node and ``nav_computer.replay`` give identic
 are.
 6. In lockstep (fast) mode the live node also knows how far each GNSS source has *published*:
    its lockstep acks (``archytas/clock/ack/<node>``), which Zenoh delivers after the frames that
-   node published before them.  ``through_s`` (set by the node) caps the horizon, so an item is
-   never released before every GNSS item up to its time has arrived: lateness cannot happen, and
-   the live run equals its replay by construction, whatever the machine's load.  Replay and
-   realtime leave ``through_s`` None (no cap).
+   node published before them.  So every GNSS item comes with ``sent_after_s``, its source's
+   last ack before it: the item left its source at that bench time or later.  Lateness is judged
+   on that bench time, not on how far this process has got with the IMU: an item is late iff
+   ``t < sent_after_s - delay_s`` (the realtime rule, with the publisher's clock for the newest
+   IMU sample).  ``through_s`` (the oldest of the sources' last acks, set by the node) caps the
+   release strictly below ``through_s - delay_s``, so nothing that can still arrive on time has
+   been passed.  Which items are late, and where each is released, then follow from sim times
+   alone: the live run is the same whatever the machine's load, and equals its replay when
+   nothing is late.  Replay and realtime leave ``through_s`` None (no cap).
+7. Handing out is lazy (``iter_ready``): ``peek`` during the release of an item gives the item
+   that follows it, however the release is cut into batches (a look-ahead such as the next IMU
+   sample of a split step is the same live and in replay).
 
 Buffers are bounded (PX4's ring buffers): when one is full its oldest item is dropped and counted
 (``overflow``); with the horizon advancing at every IMU sample that only happens if a wire runs
@@ -39,6 +47,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import Counter, deque
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -97,9 +106,10 @@ class FusionHorizon:
         self.released: Counter[str] = Counter()
 
     # ------------------------------------------------------------------ input
-    def push(self, wire: str, t_s: float, payload: Any) -> bool:
+    def push(self, wire: str, t_s: float, payload: Any, sent_after_s: float | None = None) -> bool:
         """Buffer one item; False when it is late (and dropped).  Pushing an IMU sample moves the
-        horizon; call ``pop_ready`` after it."""
+        horizon; call ``pop_ready`` after it.  ``sent_after_s``: lockstep, the bench time its
+        source had acked before sending it (rule 6)."""
         if wire not in RANK:
             raise ValueError(f"unknown wire {wire!r}; wires: {', '.join(WIRES)}")
         if not math.isfinite(t_s):
@@ -108,7 +118,8 @@ class FusionHorizon:
         seq = self._seq[wire]
         self._seq[wire] = seq + 1
         item = Timed(time_key_us(t_s), RANK[wire], seq, float(t_s), wire, payload)
-        if self._last_key is not None and item.key < self._last_key:
+        if (self._last_key is not None and item.key < self._last_key) or (
+                sent_after_s is not None and item.t_us < self.late_before_us(sent_after_s)):
             self.late[wire] += 1
             if len(self.late_examples) < 8:  # for the report: which item, behind what
                 self.late_examples.append(
@@ -116,9 +127,10 @@ class FusionHorizon:
                         "wire": wire,
                         "t_s": float(t_s),
                         "type": type(payload).__name__,
-                        "behind_t_us": self._last_key[0],
-                        "behind_rank": self._last_key[1],
+                        "behind_t_us": None if self._last_key is None else self._last_key[0],
+                        "behind_rank": None if self._last_key is None else self._last_key[1],
                         "through_s": self.through_s,
+                        "sent_after_s": sent_after_s,
                     }
                 )
             return False
@@ -144,14 +156,24 @@ class FusionHorizon:
 
     def pop_ready(self, drain: bool = False) -> list[Timed]:
         """Release, in key order, every item with ``t <= H`` (``t <= newest IMU`` when draining);
-        ``H`` is capped by ``through_s`` when the node sets it (rule 6)."""
+        ``H`` is capped by ``through_s`` when the node sets it (rule 6).  All at once: for a
+        caller that does not look ahead (``peek``) while it handles them; the node iterates
+        ``iter_ready``."""
+        return list(self.iter_ready(drain))
+
+    def iter_ready(self, drain: bool = False) -> Iterator[Timed]:
+        """``pop_ready`` one item at a time: an item leaves its buffer only when it is handed
+        out, so ``peek`` while handling it gives the item that follows it in the stream -- the
+        same whichever way the release is cut into batches (an IMU push, a lockstep ack raising
+        ``through_s``, the drain), which makes a look-ahead (the next IMU sample of a split
+        step, a spike check) identical in the live node and in replay (rule 6).  Consume it
+        fully before pushing again."""
         if self.newest_imu_s is None:
-            return []
+            return
         limit_s = self.newest_imu_s if drain else self.newest_imu_s - self.delay_s
-        if not drain and self.through_s is not None:
-            limit_s = min(limit_s, self.through_s)
         limit_us = time_key_us(limit_s)
-        out: list[Timed] = []
+        if not drain and self.through_s is not None:
+            limit_us = min(limit_us, self.late_before_us(self.through_s) - 1)
         bufs = [self._buf[w] for w in WIRES]
         released = self.released
         while True:
@@ -160,12 +182,16 @@ class FusionHorizon:
                 if b and b[0].t_us <= limit_us and (best is None or b[0] < best):
                     best = b[0]  # (tuple order = (t_us, rank, seq), the rule)
             if best is None:
-                break
+                return
             bufs[best.rank].pop(0)
             self._last_key = (best.t_us, best.rank, best.seq)
             released[best.wire] += 1
-            out.append(best)
-        return out
+            yield best
+
+    def late_before_us(self, sent_after_s: float) -> int:
+        """Lockstep (rule 6): an item sent after its source's ack ``sent_after_s`` is late below
+        this key time."""
+        return time_key_us(sent_after_s - self.delay_s)
 
     def peek(self, wire: str) -> Timed | None:
         """The next buffered (not yet released) item of one wire."""

@@ -238,10 +238,13 @@ class LiveLoop:
     def _other(self, kind: str | None, payload) -> None:
         nc = self.nc
         if kind in ("ubx", "rtcm"):
+            # lockstep: the bench time its source had reached when it sent it (horizon rule 6)
+            src = self._through.get("gps_receiver" if kind == "ubx" else "reference_station")
+            sent_after = None if src is None else nc.start_gps_s + src
             if kind == "ubx":
-                nc.on_ubx(payload)
+                nc.on_ubx(payload, sent_after)
             else:
-                nc.on_rtcm(payload)
+                nc.on_rtcm(payload, sent_after)
         elif kind == "ack":
             node, sim_t = payload
             if node == "imu_can":  # realtime mode: no IMU ack (the lockstep ones: _imu_ack)

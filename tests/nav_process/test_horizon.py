@@ -49,6 +49,69 @@ def test_release_order_is_measurement_order_for_any_arrival_order():
     assert len(released[0]) == len(items)
 
 
+def test_look_ahead_is_the_next_item_however_the_release_is_batched():
+    # GIVEN IMU samples at 200 Hz and a rover epoch 234 us after one of them (a receiver clock
+    # offset), released once an IMU push at a time and once in large batches (a lockstep ack
+    # raising through_s releases many samples at once; the drain releases the rest)
+    def run(batched: bool) -> list[tuple[float, float | None]]:
+        h = FusionHorizon(delay_s=0.2)
+        if batched:
+            h.through_s = 99.0  # nothing released until the cap moves
+        seen = []
+        h.push("rover", 100.500234, "rover")
+        for k in range(1, 201):
+            h.push("imu", 100.0 + k * 0.005, "imu")
+            if batched and k % 50 == 0:
+                h.through_s = 100.0 + k * 0.005
+            for x in h.iter_ready():
+                nxt = h.peek("imu")
+                seen.append((x.t_s, None if nxt is None else nxt.t_s))
+        for x in h.iter_ready(drain=True):
+            nxt = h.peek("imu")
+            seen.append((x.t_s, None if nxt is None else nxt.t_s))
+        return seen
+
+    one, batched = run(False), run(True)
+    # THEN what each item sees next is the same, and it is the IMU sample that follows it (the
+    # sample whose rates a split step at the rover epoch uses: 100.505 s, not 100.510 s)
+    assert one == batched
+    assert dict(one)[100.500234] == pytest.approx(100.505)
+    assert all(n is None or n > t for t, n in one)
+
+
+def test_lockstep_lateness_is_judged_on_the_senders_clock_not_on_this_process_progress():
+    # GIVEN lockstep: the sources have acked 100.6 s (through_s), and a rover epoch of 100.3 s
+    # that its source sent after its ack of 100.6 s (a link delayed 0.3 s), while this process
+    # has got to the IMU sample of 100.2 s (lagging) or of 100.7 s (ahead); horizon 0.2 s
+    def judge(newest_imu_s: float) -> tuple[bool, int]:
+        h = FusionHorizon(delay_s=0.2)
+        h.through_s = 100.6
+        k = 0
+        while 100.0 + (k + 1) * 0.005 <= newest_imu_s + 1e-9:
+            k += 1
+            h.push("imu", 100.0 + k * 0.005, None)
+            list(h.iter_ready())
+        ok = h.push("rover", 100.3, "late link", sent_after_s=100.6)
+        on_time = h.push("rover", 100.45, "on time", sent_after_s=100.6)
+        return ok, int(on_time), h.late["rover"]
+
+    # THEN the same verdict both ways (the rule: late iff t < sent_after_s - delay_s = 100.4 s):
+    # the delayed epoch is late, the one 0.15 s behind its sender's clock is not
+    assert judge(100.2) == judge(100.7) == (False, 1, 1)
+
+
+def test_lockstep_release_stops_strictly_below_through_minus_delay():
+    # GIVEN sources acked through 100.5 s and IMU samples far beyond it
+    h = FusionHorizon(delay_s=0.2)
+    h.through_s = 100.5
+    for k in range(1, 201):
+        h.push("imu", 100.0 + k * 0.005, None)
+    out = [x.t_s for x in h.iter_ready()]
+    # THEN nothing at or after through - delay (100.3 s) is released: an item that its source
+    # may still send on time (t >= 100.3 s) is never passed
+    assert out and max(out) < 100.3 and max(out) == pytest.approx(100.295)
+
+
 def test_late_item_is_counted_and_dropped():
     # GIVEN a horizon that has released up to 100.3 s
     h = FusionHorizon(delay_s=0.2)

@@ -253,7 +253,7 @@ def test_an_item_that_raises_is_counted_not_fatal(tmp_path):
 
     loop = LiveLoop(nc, NoBus())
 
-    def broken(chunk):
+    def broken(chunk, sent_after_s=None):
         raise ZeroDivisionError("a decoder bug")
 
     nc.on_ubx = broken
