@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from archytas.contracts import imu_can
 from nav_computer.core import NavComputer
 from nav_computer.horizon import FusionHorizon, OutputPredictor
 from nav_computer.output import TangentPlane
@@ -157,6 +158,50 @@ def test_node_output_is_identical_for_shuffled_arrivals(tmp_path):
     assert outs[0][2] == outs[1][2]
     assert sum(outs[1][3].values()) == 0
     assert outs[0][0].count(b"\n") > 100  # rows were written (50 Hz after the first fix)
+
+
+def test_node_output_is_identical_however_the_lockstep_batches_the_release(tmp_path):
+    # GIVEN 6 s of wires, rover epochs 2 ms after an IMU sample (a split step, which looks ahead
+    # at the next IMU sample), fed to the EKF once as replay feeds them (a release at every IMU
+    # sample) and once as the lockstep node does: nothing released until the sources' acks move
+    # through_s, here in coarse 0.3 s steps 0.5 s behind the IMU, so each ack releases a batch of
+    # ~60 samples, cut at the ack's time
+    sc = scenario()
+    sim = WireSim(sc)
+    ev = [(sim.t0, "rtcm", sim.station_frame())]
+    ev += [(sim.t0, "rtcm", f) for f in sim.ephemeris_frames(sim.t0)]
+    rng = np.random.default_rng(7)
+    for k in range(1200):
+        t = sim.t0 + 0.002 + k * 0.005
+        # the WireSim level flight with seeded vibration (0.3 m/s^2, 2 mrad/s 1-sigma), so that
+        # one IMU sample's rates differ from the next's
+        a, w = rng.normal(0.0, 0.3, 3), rng.normal(0.0, 2e-3, 3)
+        sample = imu_can.ImuWireSample(
+            sample_time_s=t, accel_body_mps2=(a[0], a[1], a[2] - 9.80665),
+            gyro_body_radps=tuple(w), incl_roll_rad=0.0, incl_pitch_rad=0.0,
+            heading_rad=math.pi / 2, rate_hz=200, grade="tactical")
+        ev += [(t, "can", m) for m in imu_can.encode_sample(sample, k + 1)]
+        if k % 200 == 199:  # the whole second 2 ms before the next sample
+            ev += [(t - 0.002, "rtcm", sim.base_obs_frame(t - 0.002)),
+                   (t - 0.002, "ubx", sim.rawx_frame(t - 0.002))]
+    ev.sort(key=lambda e: e[0])
+    outs = []
+    for name in ("replay", "lockstep"):
+        nc = NavComputer(sc, "ekf", tmp_path / name)
+        if name == "lockstep":
+            nc.horizon.through_s = sim.t0 - 1.0
+        next_ack = sim.t0 + 0.3
+        for t, wire, payload in ev:
+            if name == "lockstep" and t >= next_ack + 0.5:  # acks 0.5 s behind the IMU
+                nc.set_sources_through(next_ack)
+                next_ack += 0.3
+            feed(nc, [(t, wire, payload)])
+        nc.finish()
+        nc.close()
+        outs.append((nc.files.nav_path.read_bytes(), nc.files.innov_path.read_bytes()))
+    # THEN the nav and innovation CSVs are byte-identical (horizon rules 6-7)
+    assert outs[0][0].count(b"\n") > 100 and outs[0][1].count(b"\n") > 10
+    assert outs[0] == outs[1]
 
 
 def test_epoch_between_imu_samples_splits_the_prediction(tmp_path):
