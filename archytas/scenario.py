@@ -153,6 +153,9 @@ class Nav:
     dgps_max_age_s: float = 20.0
     gate_sigma: float = 5.0
     mavlink_out: tuple[str, ...] = ("udpout:127.0.0.1:14550",)
+    # the reference station's RTCM 3 forwarded on the MAVLink outputs as GPS_RTCM_DATA (for an
+    # autopilot that injects corrections into its own receiver); MAVLink parameter NAV_RTCM_FWD
+    rtcm_to_mavlink: bool = False
     # after the live run, the nav computer is replayed on the same wires for each of these
     # variants ("<estimator>" or "<estimator>-noaccel", the seed's with/without accelerometers)
     replays: tuple[str, ...] = ()
@@ -413,6 +416,8 @@ def parse_scenario(raw: dict, source: str = "<dict>") -> Scenario:
     for variant in nav.replays:
         _choice(variant, REPLAY_VARIANTS, "nav.replays[]")
     _choice(nav.operation, tuple(OPERATIONS), "nav.operation")
+    if not isinstance(nav.rtcm_to_mavlink, bool):
+        raise ConfigError(f"nav.rtcm_to_mavlink = {nav.rtcm_to_mavlink!r} must be true or false")
     faults = []
     if not isinstance(raw.get("faults", []), list):
         raise ConfigError("faults must be an array of tables ([[faults]])")

@@ -135,6 +135,7 @@ class NavComputer:
                                   on_command=self._on_command,
                                   allow_unsigned=mavlink_allow_unsigned)
             self.log.statustext = self.mav.statustext
+            self.rtcm_drv.on_frame = self._forward_rtcm
         self.base_pos_fallback = geodetic_to_ecef(
             scenario.reference_station.lat_rad, scenario.reference_station.lon_rad,
             scenario.reference_station.alt_m)
@@ -213,6 +214,11 @@ class NavComputer:
     def on_rtcm(self, chunk: bytes, sent_after_s: float | None = None) -> None:
         for t, m in self.rtcm_drv.feed(chunk):
             self.push_base(t, m, sent_after_s)
+
+    def _forward_rtcm(self, frame: bytes) -> None:
+        """A good RTCM 3 frame on to MAVLink as GPS_RTCM_DATA while NAV_RTCM_FWD is set."""
+        if self.params.nav.rtcm_to_mavlink and self.mav is not None:
+            self.mav.send_rtcm(frame)
 
     def _partitioned(self, kind: str, t_s: float) -> bool:
         gate = self.partition

@@ -55,7 +55,7 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mav2
 
-from nav_computer.mavlink import gcs
+from nav_computer.mavlink import gcs, rtcm_inject
 from nav_computer.mavlink.endpoints import (
     SOCKET_BUFFER_BYTES,
     UdpEndpoint,
@@ -231,6 +231,8 @@ class MavlinkOut(TelemetryMessages):
         self._last_gps: tuple[float, GpsRaw] | None = None
         self._geo_of: tuple = (None, None)
         self._warned_heights = False
+        self._rtcm_seq = 0  # GPS_RTCM_DATA's 5-bit sequence id (send_rtcm)
+        self.rtcm_too_long = 0
 
     def new_parser(self):
         """A pymavlink parser for what GCSs send, with the signature check when keyed."""
@@ -451,6 +453,20 @@ class MavlinkOut(TelemetryMessages):
         """Read what GCSs sent and answer it (``inbound``).  Returns parameters changed."""
         return self.inbound.poll()
 
+    def send_rtcm(self, frame: bytes) -> bool:
+        """One RTCM 3 frame as GPS_RTCM_DATA (``nav_computer.mavlink.rtcm_inject``): one message,
+        or up to four fragments under the next sequence id.  False (counted) for a frame too long
+        for four fragments."""
+        try:
+            parts = rtcm_inject.fragments(frame, self._rtcm_seq)
+        except rtcm_inject.RtcmTooLong:
+            self.rtcm_too_long += 1
+            return False
+        self._rtcm_seq = (self._rtcm_seq + 1) % rtcm_inject.SEQUENCE_MOD
+        for flags, n, data in parts:
+            self._send(self.mav.gps_rtcm_data_encode(flags, n, data))
+        return True
+
     def send_status_now(self, status) -> None:
         """HEARTBEAT + SYS_STATUS at once (a health change is not held back to the 1 Hz slot)."""
         st = _value(status)
@@ -465,7 +481,8 @@ class MavlinkOut(TelemetryMessages):
         return {"handler_errors": dict(self.inbound.errors),
                 "last_handler_error": self.inbound.last_error,
                 "rates_set_hz": dict(self._custom), "home_set": self.home is not None,
-                "heights": self.heights.source, "heights_error": self.heights.error}
+                "heights": self.heights.source, "heights_error": self.heights.error,
+                "rtcm_frames_too_long": self.rtcm_too_long}
 
     def close(self) -> None:
         for e in self.endpoints:

@@ -49,6 +49,9 @@ class NavParams:
     # MAVLink link (nav_computer.mavlink): MAV_CMD_INJECT_FAILURE is DENIED unless this is set
     # (PX4's SYS_FAILURE_EN; setting it is itself a signed PARAM_SET)
     failure_inject_enabled: bool = False
+    # every good RTCM 3 frame of the reference station forwarded on MAVLink as GPS_RTCM_DATA,
+    # for an autopilot that injects corrections into its own receiver (PX4, ArduPilot)
+    rtcm_to_mavlink: bool = False
 
 
 NAV_IDS: dict[str, str] = {
@@ -61,6 +64,7 @@ NAV_IDS: dict[str, str] = {
     "standalone_sigma_m": "NAV_SA_SIG_M",
     "dgps_sigma_m": "NAV_DGPS_SIG_M",
     "failure_inject_enabled": "SYS_FAILURE_EN",
+    "rtcm_to_mavlink": "NAV_RTCM_FWD",
 }
 @dataclass(frozen=True)
 class ParamRange:
@@ -88,6 +92,7 @@ NAV_RANGES: dict[str, ParamRange] = {
                                      "standalone error but a spoofer's"),
     "dgps_sigma_m": ParamRange(0.0, 1000.0, "an added 1-sigma, >= 0"),
     "failure_inject_enabled": ParamRange(0.0, 1.0, "boolean (SYS_FAILURE_EN)"),
+    "rtcm_to_mavlink": ParamRange(0.0, 1.0, "boolean"),
 }
 
 # per EstimatorConfig scalar field.  Sigmas, noise densities and windows that a computation

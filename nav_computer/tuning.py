@@ -31,6 +31,7 @@ def default_params(sc: Scenario) -> tuple[NavParams, EstimatorConfig]:
         output_rate_hz=50.0,
         base_latency_s=sc.gnss.correction_latency_s,  # the datalink's nominal latency (configured)
         standalone_sigma_m=STANDALONE_SIGMA_BY_PROFILE.get(sc.gnss.profile, 5.0),
+        rtcm_to_mavlink=sc.nav.rtcm_to_mavlink,
     )
     est = imu_tuning(EstimatorConfig(gate_sigma=sc.nav.gate_sigma,
                                      lever_arm_body_m=_vec3(sc.aircraft.lever_arm_body_m)),

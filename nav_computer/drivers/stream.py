@@ -7,6 +7,7 @@ fusion horizon (late).  ``flush()`` releases what is held with the last tag."""
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 
 MAX_HELD = 256  # bounded: a stream of untimed messages cannot grow memory
 
@@ -19,6 +20,9 @@ class TaggedStreamDriver:
         self.chunks_received = 0
         self.by_type: Counter[str] = Counter()
         self._held: list[object] = []
+        # called with every frame whose checksum is good, before it is decoded (the node's
+        # RTCM forwarding to MAVLink); must not raise
+        self.on_frame: Callable[[bytes], None] | None = None
 
     def _tag(self, m) -> float | None:
         """Measurement time of a decoded message in GPS seconds; None when it has none."""
@@ -29,6 +33,8 @@ class TaggedStreamDriver:
         self.chunks_received += 1
         out: list[tuple[float, object]] = []
         for fr in self.framer.feed(chunk):
+            if self.on_frame is not None:
+                self.on_frame(fr)
             m = self.decoder.feed(fr)
             if m is None:
                 continue
