@@ -285,6 +285,17 @@ CATALOGUE: dict[str, KindSpec] = {k.kind: k for k in (
              (_f("sigma_m", 5.0, "extra code error sigma, m (carrier: sigma/100)", 0.0, 1000.0),
               _i("prn", 0, "satellite PRN, 0 = all", 0, 32)),
              "multipath burst at one receiver", "GNSS emulator: receiver noise"),
+    KindSpec("cycle_slip", "gnss", GNSS_DEVICES,
+             (_i("prn", 0, "satellite PRN, 0 = every tracked satellite", 0, 32),
+              _f("cycles", 1.0, "the slip, L1 cycles, rounded to the nearest half cycle "
+                 "(+ = the phase grows; 0.5 = a half-cycle slip)", -1000.0, 1000.0),
+              _f("every_s", 0.0, "0 = once at the fault's start; else again every every_s "
+                 "while it lasts (a burst)", 0.0, 3600.0),
+              _b("keep_lock", True, "the receiver does not notice: lock time and halfCyc go on "
+                 "as before (the hard case); false: lock time restarts, a half-cycle slip waits "
+                 "for the next preamble, as the receiver's own slips")),
+             "carrier-phase cycle slips at one receiver (the receiver's own slips besides)",
+             "GNSS emulator: carrier tracking"),
     KindSpec("rx_clock_jump", "gnss", GNSS_DEVICES,
              (_f("jump_s", 1e-3, "receiver clock bias step, s (u-blox resets by whole ms)",
                  -1.0, 1.0),),

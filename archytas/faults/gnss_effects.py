@@ -33,6 +33,9 @@ Sign conventions (docs/faults.md repeats them):
 - ``station_position_offset_enu_m``: displacement of the ARP announced in RTCM 1005 (the
   measurements stay from the true position).
 - ``gnss_stuck``: True -> the receiver repeats its measurements of the fault's first epoch.
+- ``cycle_slips``: half cycles ADDED to one satellite's carrier-phase ambiguity (+ = the phase
+  grows), at the fault's start and every ``every_s`` while it lasts; ``keep_lock`` = the receiver
+  does not notice (lock time, halfCyc unchanged).
 """
 
 from __future__ import annotations
@@ -162,6 +165,30 @@ def multipath_extra_sigma_m(board: FaultBoard, t_s: float, prn: int,
         if f.params["prn"] in (0, prn):
             var += f.params["sigma_m"] ** 2
     return math.sqrt(var)
+
+
+def cycle_slips(board: FaultBoard, t_prev_s: float | None, t_s: float, prn: int,
+                target: str | None = None) -> list[tuple[int, bool]]:
+    """The injected slips of one satellite in the epoch interval (t_prev_s, t_s]: (half cycles,
+    keep_lock) per slip, in time order.  A fault slips at its start and, with ``every_s`` > 0,
+    again every ``every_s`` while it lasts; asked at each epoch while it is active, so a window
+    shorter than the epoch interval may fall between two epochs and slip nothing."""
+    out: list[tuple[int, bool]] = []
+    lo = -math.inf if t_prev_s is None else t_prev_s
+    for f in _act(board, "cycle_slip", t_s, target):
+        if f.params["prn"] not in (0, prn):
+            continue
+        halves = int(round(2.0 * f.params["cycles"]))
+        if halves == 0:
+            continue
+        every = f.params["every_s"]
+        t0 = t_s - f.elapsed_s(t_s)  # the fault's start
+        k_hi = 0 if every <= 0.0 else int(math.floor((t_s - t0) / every + 1e-9))
+        for k in range(k_hi + 1):
+            tk = t0 + k * every
+            if lo < tk <= t_s:
+                out.append((halves, bool(f.params["keep_lock"])))
+    return out
 
 
 def masked_prns(board: FaultBoard, t_s: float, sats: Iterable[tuple[int, float, float]],

@@ -128,6 +128,13 @@ class ReceiverFaults:
             return np.zeros(len(prn))
         return np.array([G.sat_clock_rate_mps(self.board, t, int(k)) for k in prn])
 
+    def cycle_slips(self, prn: int, t_prev_s: float | None) -> list[tuple[int, bool]]:
+        """Injected slips of ``prn`` since the previous epoch (sim s; ``gnss_effects``)."""
+        t = self.t_s
+        if not self.board.active("cycle_slip", t):
+            return []
+        return G.cycle_slips(self.board, t_prev_s, t, prn)
+
     def multipath_m(self, prn: np.ndarray) -> np.ndarray:
         """Extra code error (m) of a multipath burst, drawn from the fault generator (one normal
         per affected satellite per epoch, none when no burst is active)."""

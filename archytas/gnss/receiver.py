@@ -230,6 +230,7 @@ class Receiver:
         self.tracks: dict[int, _Track] = {}
         self.slips = 0
         self.slips_by_kind: dict[str, int] = {"half": 0, "cycles": 0, "loss": 0}
+        self.slips_injected = 0  # the cycle_slip fault's (not in slips / slips_by_kind)
         # half cycles and slip kinds: a stream of their own, so that the seed's draws are kept
         self._trk_rng = np.random.default_rng([self.seed, rid, 4])
         self.windup = PhaseWindup() if p.windup_on else None
@@ -318,6 +319,7 @@ class Receiver:
         if lat_rad is None or lon_rad is None or alt_m is None:
             la, lo, al = ecef_to_geodetic(rx)
             lat_rad, lon_rad, alt_m = float(la), float(lo), float(al)
+        fault_prev_s = self.faults.t_s if self.faults is not None else None  # the last epoch's
         fx = self.faults.begin(t) if self.faults is not None else NO_FAULTS
         self._fx = fx
         r_enu = ecef_to_enu_matrix(lat_rad, lon_rad)
@@ -473,6 +475,16 @@ class Receiver:
                 m_cyc = int(self._trk_rng.integers(1, p.slip_small_max_cycles + 1))
                 tr.ambiguity += m_cyc if self._trk_rng.random() < 0.5 else -m_cyc
                 tr.lock_start_s = t
+            if fx.kinds and "cycle_slip" in fx.kinds and self.faults is not None:
+                prev = None if fault_prev_s is None or math.isnan(fault_prev_s) else fault_prev_s
+                for halves, keep_lock in self.faults.cycle_slips(k, prev):
+                    h2 = 2 * tr.ambiguity + tr.half + halves  # in half cycles
+                    tr.ambiguity, tr.half = h2 // 2, h2 % 2
+                    self.slips_injected += 1
+                    if not keep_lock:  # noticed: as the receiver's own slips
+                        tr.lock_start_s = t
+                        if halves % 2:
+                            tr.half_resolved_s = self._half_resolution_s(t)
             lock_ms[j] = int(round((t - tr.lock_start_s) * 1000.0))
             if p.half_cycle_model:
                 half_ok[j] = t >= tr.half_resolved_s
@@ -482,7 +494,7 @@ class Receiver:
                 offset = 0.5 * (tr.half - tr.sub)
             else:
                 half_ok[j] = lock_ms[j] >= 500
-                offset = 0.0
+                offset = 0.5 * tr.half  # 0 but after an injected half-cycle slip
             # a 1 ms clock jump is 1 575 420 cycles
             cp[j] = phase_m[j] / L1_WAVELENGTH_M + tr.ambiguity + offset + wind[j]
         for k in [k for k in self.tracks if k not in seen]:

@@ -294,6 +294,7 @@ class RoverEmulator:
             "clock_resets": self.rx.clock_resets,
             "cycle_slips": self.rx.slips,
             "cycle_slips_by_kind": dict(self.rx.slips_by_kind),
+            "cycle_slips_injected": self.rx.slips_injected,
             "profile": sc.gnss.profile,
             "rate_hz": sc.gnss.rate_hz,
             "link": dict(self.pub.stats),

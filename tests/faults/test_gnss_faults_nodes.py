@@ -326,3 +326,34 @@ def test_station_frames_leave_the_datalink_latency_after_their_epoch():
         tag_rel = (m.tow_s - (T0 % 604_800.0)) % 604_800.0
         assert t - tag_rel == pytest.approx(1.0, abs=0.006)
     assert emu.report()["frames_in_flight_at_end"] > 0
+
+
+@pytest.mark.parametrize("keep_lock", [True, False])
+def test_rover_cycle_slips_added_to_the_carrier_only(keep_lock):
+    """GIVEN a cycle_slip of 2.5 cycles on one satellite every 1 s from t = 3 s for 3 s (slips at
+    3, 4, 5 s) THEN against the clean twin of the same seed that satellite's carrier phase is
+    2.5, 5.0, 7.5 cycles longer from those epochs on (the fault's definition), its code and every
+    other satellite bit-identical; keep_lock: lock time as the twin's, else restarted at each
+    slip."""
+    _, clean = rover(duration_s=8.0)
+    c = rawx_by_epoch(clean)
+    prn = c[0].meas[0].sv_id
+    emu, pub = rover(Fault("gps_receiver", "cycle_slip", 3.0, 3.0,
+                           {"prn": prn, "cycles": 2.5, "every_s": 1.0, "keep_lock": keep_lock}),
+                     duration_s=8.0)
+    f = rawx_by_epoch(pub)
+    expected = {0: 0.0, 1: 0.0, 2: 0.0, 3: 2.5, 4: 5.0, 5: 7.5, 6: 7.5, 7: 7.5, 8: 7.5}
+    for e, slip in expected.items():
+        mc = {m.sv_id: m for m in c[e].meas}
+        mf = {m.sv_id: m for m in f[e].meas}
+        assert mc.keys() == mf.keys()
+        for sv in mc:
+            assert mf[sv].pr_m == mc[sv].pr_m
+            if sv != prn:
+                assert mf[sv] == mc[sv]
+        assert mf[prn].cp_cycles - mc[prn].cp_cycles == pytest.approx(slip, abs=1e-6)
+        if keep_lock or e < 3:
+            assert mf[prn].locktime_ms == mc[prn].locktime_ms
+        else:
+            assert mf[prn].locktime_ms == 1000 * (e - min(e, 5))
+    assert emu.report()["cycle_slips_injected"] == 3
