@@ -14,6 +14,7 @@ field names are the interface description's and pyubx2's):
 | NAV-DOP | 0x01 0x04 | 18 | every epoch |
 | NAV-STATUS | 0x01 0x03 | 16 | every epoch |
 | NAV-VELNED | 0x01 0x12 | 36 | every epoch |
+| RXM-SFRBX | 0x02 0x13 | 8 + 4 x 10 | per tracked satellite, each completed LNAV subframe |
 
 Answers on the GNSS bridge's ports only (never on Zenoh; ``emulators.gnss_bridge``): ACK-ACK /
 ACK-NAK (0x05 0x01 / 0x00, 2 bytes), MON-VER (0x0A 0x04, 40 + 30 n), and the poll answers
@@ -30,7 +31,12 @@ CFG-MSG (0x06 0x01, 8), CFG-RATE (0x06 0x08, 6), CFG-PRT (0x06 0x00, 20).
   gpsd read the fix state from it);
 - NAV-VELNED: velocity in north/east/down, 3D and ground speed, course (cm/s, 1e-5 deg);
 - NAV-DOP: dilutions of precision of the receiver's own fix (0.01 units), which autopilot drivers
-  (ArduPilot's AP_GPS_UBLOX, PX4's gps driver) read for HDOP/VDOP.
+  (ArduPilot's AP_GPS_UBLOX, PX4's gps driver) read for HDOP/VDOP;
+- RXM-SFRBX: one GPS L1 C/A LNAV subframe (10 words) of one satellite, the broadcast ephemeris
+  (subframes 1-3) and the ionosphere / UTC parameters (subframe 4 page 18) that RTKLIB
+  (convbin, rtkrcv, str2str) and autopilot raw loggers take their ephemerides from; the encoder
+  is the "GPS LNAV" section below.  ``UbxDecoder`` accepts it (checksum, length, numWords) and
+  ignores it: the nav computer takes its ephemerides from the reference station's RTCM 1019.
 
 The ionosphere coefficients: the seed's model (eq. 2.18-2.24) is Klobuchar's algorithm with the
 amplitude ``A = sum alpha_n phi_m^n`` and period ``P = sum beta_n phi_m^n`` of its eq. 2.19
@@ -51,7 +57,14 @@ from __future__ import annotations
 import math
 import struct
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from archytas.gnss.ephemeris import PI_GPS
+
+if TYPE_CHECKING:
+    from archytas.gnss.ephemeris import Ephemeris
 
 SYNC = b"\xb5\x62"
 RXM_RAWX = (0x02, 0x15)
@@ -63,6 +76,7 @@ NAV_TIMEGPS = (0x01, 0x20)
 NAV_DOP = (0x01, 0x04)
 NAV_STATUS = (0x01, 0x03)
 NAV_VELNED = (0x01, 0x12)
+RXM_SFRBX = (0x02, 0x13)
 ACK_ACK = (0x05, 0x01)
 ACK_NAK = (0x05, 0x00)
 MON_VER = (0x0A, 0x04)
@@ -422,11 +436,264 @@ def encode(msg: UbxMessage) -> bytes:
     raise TypeError(f"cannot encode {type(msg).__name__} as UBX")
 
 
+# ------------------------------------------------------------------ GPS LNAV subframes
+#
+# IS-GPS-200 (rev. N) section 20.3: the L1 C/A navigation message.  A subframe is 10 words of
+# 30 bits (24 data bits d1..d24, d1 first, then 6 parity bits D25..D30), 6 s long; five subframes
+# make a 30 s frame, subframes 4 and 5 are subcommutated over 25 pages (a 12.5 min superframe,
+# restarted at page 1 at the start of each week, 20.3.4.1).  Bits below are numbered within the
+# word's 24 data bits, MSB first, as the tables number them (bit 1 of a word = the subframe's
+# bit 30 (k - 1) + 1).
+
+LNAV_PREAMBLE = 0b10001011  # TLM word bits 1-8 (20.3.3.1, Figure 20-2)
+LNAV_TOW_COUNTS_PER_WEEK = 100_800  # HOW TOW count: 6 s units, 0..100799 (20.3.3.2)
+LNAV_IONO_UTC_PAGE = 18  # subframe 4 page 18: ionospheric and UTC data (Table 20-V)
+LNAV_IONO_UTC_SV_ID = 56  # its SV (page) ID (20.3.3.5.1.1, Table 20-V)
+_W24 = 0xFFFFFF
+_W30 = 0x3FFFFFFF
+
+# IS-GPS-200 Table 20-XIV (parity encoding equations): for D25..D30, the previous word's bit
+# (D29* or D30*) the sum starts from and the source data bits d1..d24 added to it (modulo 2).
+LNAV_PARITY_EQUATIONS: tuple[tuple[int, tuple[int, ...]], ...] = (
+    (29, (1, 2, 3, 5, 6, 10, 11, 12, 13, 14, 17, 18, 20, 23)),  # D25
+    (30, (2, 3, 4, 6, 7, 11, 12, 13, 14, 15, 18, 19, 21, 24)),  # D26
+    (29, (1, 3, 4, 5, 7, 8, 12, 13, 14, 15, 16, 19, 20, 22)),  # D27
+    (30, (2, 4, 5, 6, 8, 9, 13, 14, 15, 16, 17, 20, 21, 23)),  # D28
+    (30, (1, 3, 5, 6, 7, 9, 10, 14, 15, 16, 17, 18, 21, 22, 24)),  # D29
+    (29, (3, 5, 6, 8, 9, 10, 11, 13, 15, 19, 22, 23, 24)),  # D30
+)
+# the same equations as masks over a 24-bit data word (d1 = bit 23 of the integer)
+_PARITY_MASKS = tuple((prev, sum(1 << (24 - i) for i in bits))
+                      for prev, bits in LNAV_PARITY_EQUATIONS)
+
+
+def lnav_parity(data24: int, d29_prev: int, d30_prev: int) -> int:
+    """D25..D30 (D25 the MSB of the 6-bit result) of a word whose source data bits are
+    ``data24``, after a word ending in D29* = ``d29_prev``, D30* = ``d30_prev`` (Table 20-XIV)."""
+    out = 0
+    for prev, mask in _PARITY_MASKS:
+        start = d29_prev if prev == 29 else d30_prev
+        out = (out << 1) | (start ^ ((data24 & mask).bit_count() & 1))
+    return out
+
+
+def _solve_t_bits(data24: int, d29_prev: int, d30_prev: int) -> int:
+    """Bits 23-24 of the HOW and of word 10 carry no information: they are chosen so that the
+    word's D29 and D30 are zero (20.3.5.2), so that every subframe's TLM follows D29* = D30* = 0.
+    Always solvable: D29 contains d24 and not d23, D30 both (Table 20-XIV)."""
+    base = data24 & ~0b11
+    for t in (0b00, 0b01, 0b10, 0b11):
+        if lnav_parity(base | t, d29_prev, d30_prev) & 0b11 == 0:
+            return base | t
+    raise AssertionError("unreachable: D29/D30 always solvable by d23, d24")
+
+
+def lnav_transmitted_words(data: Sequence[int]) -> list[int]:
+    """The 10 source data words of a subframe (24 bits each, the t bits of words 2 and 10 are
+    overwritten) -> the 10 words as the satellite transmits them (20.3.5): D1..D24 = d1..d24
+    XOR D30* of the previous word, D25..D30 the parity of Table 20-XIV; word 1 follows the
+    previous subframe's word 10, whose D29 = D30 = 0."""
+    if len(data) != 10:
+        raise ValueError("an LNAV subframe has 10 words")
+    out = []
+    p29 = p30 = 0
+    for k, d in enumerate(data):
+        if not 0 <= d <= _W24:
+            raise ValueError(f"word {k + 1}: {d} is not 24 bits")
+        if k in (1, 9):
+            d = _solve_t_bits(d, p29, p30)
+        par = lnav_parity(d, p29, p30)
+        out.append(((d ^ (_W24 if p30 else 0)) << 6) | par)
+        p29, p30 = (par >> 1) & 1, par & 1
+    return out
+
+
+def sfrbx_gps_dwrds(transmitted: Sequence[int]) -> list[int]:
+    """The transmitted 30-bit words -> RXM-SFRBX ``dwrd`` values, the way a u-blox M8 reports
+    GPS L1 C/A: each word right-aligned (bits 29..0; the 2 MSBs are padding, zero here), with
+    the inversion that D30* = 1 implies undone on all 30 bits.  The data bits (29..6) are then
+    the source bits d1..d24, which is what RTKLIB's ``decode_nav`` takes (``dwrd >> 6``, no
+    parity check); the parity bits are the transmitted D25..D30 complemented after a D30* of 1.
+    The u-blox integration manuals (RXM-SFRBX, "Broadcast navigation data": "where the parity
+    checking algorithm requires data to be inverted before it is decoded (e.g. GPS L1C/A), the
+    receiver carries this out before the message output") say the data part; a recorded u-blox
+    subframe (``tests/gnss/test_ubx_sfrbx.py``) shows the parity part."""
+    out = []
+    p30 = 0
+    for w in transmitted:
+        out.append((w ^ (_W30 if p30 else 0)) & _W30)
+        p30 = w & 1
+    return out
+
+
+class _Bits:
+    """Fields of a subframe's data bits, MSB first; ``words()`` splits them into 24-bit words."""
+
+    def __init__(self) -> None:
+        self.v = 0
+        self.n = 0
+
+    def u(self, value: int, n: int, name: str = "") -> None:
+        if not 0 <= value < (1 << n):
+            raise ValueError(f"LNAV field {name or '?'}: {value} does not fit {n} unsigned bits")
+        self.v = (self.v << n) | value
+        self.n += n
+
+    def s(self, value: int, n: int, name: str = "") -> None:
+        if not -(1 << (n - 1)) <= value < (1 << (n - 1)):
+            raise ValueError(f"LNAV field {name or '?'}: {value} does not fit {n} signed bits")
+        self.u(value & ((1 << n) - 1), n, name)
+
+    def words(self) -> list[int]:
+        if self.n != 240:
+            raise AssertionError(f"subframe has {self.n} data bits, not 240")
+        return [(self.v >> (24 * (9 - k))) & _W24 for k in range(10)]
+
+
+def _q(v: float, lsb: float, semicircles: bool = False) -> int:
+    """A value in its field's units: radians -> semicircles (IS-GPS-200's pi) when the field is
+    an angle, then the nearest multiple of the LSB."""
+    return round((v / PI_GPS if semicircles else v) / lsb)
+
+
+def lnav_schedule(t_end_gps_s: float) -> tuple[int, int, int]:
+    """The subframe that ends at ``t_end_gps_s`` (a multiple of 6 s of GPS time) ->
+    (subframe ID 1..5, page 1..25 of its frame, the TOW count its HOW carries).  Subframe k of a
+    frame starts at tow mod 30 = 6 (k - 1); the frame's page is (frame of the week) mod 25 + 1;
+    the HOW carries the truncated TOW count of the *next* subframe's start, i.e. of this one's end
+    (20.3.3.2), 0 for the week's last subframe."""
+    end = round(t_end_gps_s)
+    if abs(t_end_gps_s - end) > 1e-6 or end % 6:
+        raise ValueError(f"{t_end_gps_s} is not a subframe boundary")
+    tow_start = (end - 6) % 604_800
+    sf_id = tow_start % 30 // 6 + 1
+    page = tow_start // 30 % 25 + 1
+    return sf_id, page, (end % 604_800) // 6 % LNAV_TOW_COUNTS_PER_WEEK
+
+
+def _tlm_how(b: _Bits, tow_count: int, subframe_id: int, alert: bool, anti_spoof: bool) -> None:
+    # TLM word (20.3.3.1): preamble, 14-bit TLM message (0), integrity status flag, reserved bit
+    b.u(LNAV_PREAMBLE, 8, "preamble")
+    b.u(0, 14, "TLM message")
+    b.u(0, 1, "integrity status flag")
+    b.u(0, 1, "reserved")
+    # HOW (20.3.3.2): 17-bit TOW count, alert flag, anti-spoof flag, subframe ID, 2 t bits
+    b.u(tow_count, 17, "TOW count")
+    b.u(int(alert), 1, "alert")
+    b.u(int(anti_spoof), 1, "anti-spoof")
+    b.u(subframe_id, 3, "subframe ID")
+    b.u(0, 2, "t")
+
+
+def lnav_subframe_data(subframe_id: int, tow_count: int, week: int,
+                       eph: Ephemeris | None = None, iono_utc: IonoUtc | None = None, *,
+                       alert: bool = False, anti_spoof: bool = False) -> list[int]:
+    """The 10 source data words (24 bits each, t bits zero) of subframe 1, 2 or 3 of ``eph``
+    or of subframe 4 page 18 from ``iono_utc``.  ``week``: the GPS week of transmission (full;
+    subframe 1 carries it modulo 1024).  Layouts and scale factors: Table 20-I (subframe 1),
+    Table 20-III (subframes 2 and 3), Table 20-X with 20.3.3.5.1.6-7 (subframe 4 page 18, the
+    page layout of Figure 20-1 sheet 8 / Table 20-V); angles in the message are semicircles."""
+    b = _Bits()
+    _tlm_how(b, tow_count, subframe_id, alert, anti_spoof)
+    if subframe_id in (1, 2, 3) and eph is None:
+        raise ValueError(f"subframe {subframe_id} needs an ephemeris")
+    if subframe_id == 1 and eph is not None:  # Table 20-I
+        b.u(week % 1024, 10, "WN")  # word 3
+        b.u(eph.l2_code, 2, "codes on L2")
+        b.u(eph.ura_index, 4, "URA index")
+        b.u(eph.health, 6, "SV health")
+        b.u(eph.iodc >> 8, 2, "IODC MSBs")
+        b.u(eph.l2p_flag, 1, "L2 P data flag")  # word 4
+        b.u(0, 23 + 24 + 24 + 16, "reserved")  # words 4-7
+        b.s(_q(eph.tgd_s, 2.0**-31), 8, "TGD")  # word 7
+        b.u(eph.iodc & 0xFF, 8, "IODC LSBs")  # word 8
+        b.u(_q(eph.toc_s, 2.0**4), 16, "toc")
+        b.s(_q(eph.af2_sps2, 2.0**-55), 8, "af2")  # word 9
+        b.s(_q(eph.af1_sps, 2.0**-43), 16, "af1")
+        b.s(_q(eph.af0_s, 2.0**-31), 22, "af0")  # word 10
+        b.u(0, 2, "t")
+    elif subframe_id == 2 and eph is not None:  # Table 20-III
+        b.u(eph.iode, 8, "IODE")  # word 3
+        b.s(_q(eph.crs_m, 2.0**-5), 16, "Crs")
+        b.s(_q(eph.delta_n_radps, 2.0**-43, True), 16, "delta n")  # word 4
+        b.s(_q(eph.m0_rad, 2.0**-31, True), 32, "M0")  # words 4-5
+        b.s(_q(eph.cuc_rad, 2.0**-29), 16, "Cuc")  # word 6
+        b.u(_q(eph.e, 2.0**-33), 32, "e")  # words 6-7
+        b.s(_q(eph.cus_rad, 2.0**-29), 16, "Cus")  # word 8
+        b.u(_q(eph.sqrt_a_sqrtm, 2.0**-19), 32, "sqrt A")  # words 8-9
+        b.u(_q(eph.toe_s, 2.0**4), 16, "toe")  # word 10
+        b.u(eph.fit_interval_flag, 1, "fit interval flag")
+        b.u(0, 5, "AODO")
+        b.u(0, 2, "t")
+    elif subframe_id == 3 and eph is not None:  # Table 20-III
+        b.s(_q(eph.cic_rad, 2.0**-29), 16, "Cic")  # word 3
+        b.s(_q(eph.omega0_rad, 2.0**-31, True), 32, "Omega0")  # words 3-4
+        b.s(_q(eph.cis_rad, 2.0**-29), 16, "Cis")  # word 5
+        b.s(_q(eph.i0_rad, 2.0**-31, True), 32, "i0")  # words 5-6
+        b.s(_q(eph.crc_m, 2.0**-5), 16, "Crc")  # word 7
+        b.s(_q(eph.omega_rad, 2.0**-31, True), 32, "omega")  # words 7-8
+        b.s(_q(eph.omega_dot_radps, 2.0**-43, True), 24, "Omega dot")  # word 9
+        b.u(eph.iode, 8, "IODE")  # word 10
+        b.s(_q(eph.idot_radps, 2.0**-43, True), 14, "IDOT")
+        b.u(0, 2, "t")
+    elif subframe_id == 4:  # page 18, Table 20-X; words 3-10 as 20.3.3.5.1.6-7
+        if iono_utc is None:
+            raise ValueError("subframe 4 page 18 needs the ionosphere and UTC parameters")
+        h = iono_utc
+        b.u(0b01, 2, "data ID")  # word 3
+        b.u(LNAV_IONO_UTC_SV_ID, 6, "SV ID")
+        b.s(_q(h.alpha[0], 2.0**-30), 8, "alpha0")
+        b.s(_q(h.alpha[1], 2.0**-27), 8, "alpha1")
+        b.s(_q(h.alpha[2], 2.0**-24), 8, "alpha2")  # word 4
+        b.s(_q(h.alpha[3], 2.0**-24), 8, "alpha3")
+        b.s(_q(h.beta[0], 2.0**11), 8, "beta0")
+        b.s(_q(h.beta[1], 2.0**14), 8, "beta1")  # word 5
+        b.s(_q(h.beta[2], 2.0**16), 8, "beta2")
+        b.s(_q(h.beta[3], 2.0**16), 8, "beta3")
+        b.s(_q(h.utc_a1_sps, 2.0**-50), 24, "A1")  # word 6
+        b.s(_q(h.utc_a0_s, 2.0**-30), 32, "A0")  # words 7-8
+        b.u(_q(h.utc_tow_s, 2.0**12), 8, "tot")  # word 8
+        b.u(h.utc_wnt % 256, 8, "WNt")
+        b.s(h.leap_s, 8, "delta tLS")  # word 9
+        b.u(h.utc_wnf % 256, 8, "WNLSF")
+        b.u(h.utc_dn, 8, "DN")
+        b.s(h.utc_lsf, 8, "delta tLSF")  # word 10
+        b.u(0, 14, "reserved")
+        b.u(0, 2, "t")
+    else:
+        raise ValueError(f"subframe {subframe_id}: only 1, 2, 3 and 4 page 18 are encoded")
+    return b.words()
+
+
+def lnav_sfrbx_dwrds(data: Sequence[int]) -> list[int]:
+    """Source data words of a subframe -> the 10 RXM-SFRBX ``dwrd`` values (parity, t bits,
+    the u-blox word form)."""
+    return sfrbx_gps_dwrds(lnav_transmitted_words(data))
+
+
+def encode_rxm_sfrbx(sv_id: int, dwrds: Sequence[int], chn: int = 0,
+                     gnss_id: int = GNSS_ID_GPS, freq_id: int = 0) -> bytes:
+    """RXM-SFRBX (u-blox 8 / M8 receiver description, protocol >= 17: version 2): gnssId, svId,
+    reserved, freqId, numWords, chn, version, reserved, then numWords x U4 dwrd."""
+    head = struct.pack("<BBBBBBBB", gnss_id, sv_id, 0, freq_id, len(dwrds), chn, 2, 0)
+    return frame(*RXM_SFRBX, head + struct.pack(f"<{len(dwrds)}I", *dwrds))
+
+
 # ------------------------------------------------------------------ decoder
 
 _KNOWN = {RXM_RAWX: "RXM-RAWX", NAV_PVT: "NAV-PVT", NAV_SAT: "NAV-SAT", NAV_CLOCK: "NAV-CLOCK",
           AID_HUI: "AID-HUI", NAV_TIMEGPS: "NAV-TIMEGPS", NAV_DOP: "NAV-DOP",
           NAV_STATUS: "NAV-STATUS", NAV_VELNED: "NAV-VELNED"}
+
+
+# frames of the rover's stream the decoder checks and accepts but does not decode (``feed``
+# returns None, ``accepted`` and ``by_type`` count them, ``rejected`` does not)
+_IGNORED = {RXM_SFRBX: "RXM-SFRBX"}
+
+
+def _ignored_ok(key: tuple[int, int], payload: bytes) -> bool:
+    """RXM-SFRBX: 8 header bytes, then numWords (byte 4) x 4 bytes."""
+    return len(payload) >= 8 and len(payload) == 8 + 4 * payload[4]
 
 
 def _length_ok(key: tuple[int, int], n: int) -> bool:
@@ -452,7 +719,8 @@ class UbxDecoder:
     frames, ``rejected`` (Counter) bad ones by reason: garbage (no sync), truncated, bad_length
     (declared length disagrees with the frame or the message definition), bad_checksum,
     unknown (valid frame of a class/id we do not decode), parse_error, inconsistent
-    (RAWX numMeas disagrees with the payload)."""
+    (RAWX numMeas disagrees with the payload).  RXM-SFRBX (the receiver's own subframes) is
+    accepted and ignored: counted in ``accepted`` and ``by_type``, ``feed`` returns None."""
 
     def __init__(self) -> None:
         self.accepted = 0
@@ -490,6 +758,13 @@ class UbxDecoder:
             self._reject("bad_checksum")
             return None
         key = (data[2], data[3])
+        if key in _IGNORED:  # valid and expected, not decoded: accepted, counted, no message
+            if not _ignored_ok(key, data[6:-2]):
+                self._reject("bad_length")
+                return None
+            self.accepted += 1
+            self.by_type[_IGNORED[key]] += 1
+            return None
         if key not in _KNOWN:
             self._reject("unknown")
             return None
@@ -633,4 +908,4 @@ def message_name(frame_bytes: bytes) -> str | None:
     if len(frame_bytes) < 4 or frame_bytes[:2] != SYNC:
         return None
     key = (frame_bytes[2], frame_bytes[3])
-    return _KNOWN.get(key) or _ANSWERS.get(key)
+    return _KNOWN.get(key) or _IGNORED.get(key) or _ANSWERS.get(key)
