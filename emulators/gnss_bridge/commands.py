@@ -47,6 +47,7 @@ EMITTED: dict[tuple[int, int], str] = {
     ubx.RXM_RAWX: "RXM-RAWX", ubx.NAV_PVT: "NAV-PVT", ubx.NAV_SAT: "NAV-SAT",
     ubx.NAV_CLOCK: "NAV-CLOCK", ubx.AID_HUI: "AID-HUI", ubx.NAV_TIMEGPS: "NAV-TIMEGPS",
     ubx.NAV_DOP: "NAV-DOP", ubx.NAV_STATUS: "NAV-STATUS", ubx.NAV_VELNED: "NAV-VELNED",
+    ubx.RXM_SFRBX: "RXM-SFRBX",
 }
 MON_VER_STRINGS = ("ROM CORE 3.01 (107888)", "00080000",
                    ("FWVER=SPG 3.01", "PROTVER=18.00", "MOD=ARCHYTAS-EMU", "GPS"))
@@ -80,13 +81,16 @@ class UbxPort:
     # ------------------------------------------------------------------ output side
     def wants(self, frame_bytes: bytes) -> bool:
         """Whether this output frame goes out here: its message's rate is >= 1 and this is its
-        rate-th occurrence (rate N: every N-th epoch, as CFG-MSG defines)."""
+        rate-th occurrence (rate N: every N-th epoch, as CFG-MSG defines).  RXM-SFRBX is output
+        as subframes are decoded, not per epoch: any rate >= 1 passes every frame."""
         if len(frame_bytes) < 4:
             return False
         key = (frame_bytes[2], frame_bytes[3])
         rate = self.rates.get(key, 0)
         if rate <= 0:
             return False
+        if key == ubx.RXM_SFRBX:
+            return True
         n = self._sent[key]
         self._sent[key] = n + 1
         return n % rate == 0

@@ -3,8 +3,9 @@
 Reads the truth antenna state on ``keys.TRUTH``, runs ``archytas.gnss.receiver.Receiver`` (role
 "rover") at ``scenario.gnss.rate_hz`` exactly on GPS-time epoch boundaries, and publishes each
 UBX frame as one Zenoh sample on ``keys.ROVER_UBX`` (reliable, blocking).  Per epoch, in order:
-[AID-HUI on the first epoch and every 30 s], RXM-RAWX, NAV-CLOCK, NAV-SAT, NAV-TIMEGPS, NAV-DOP,
-NAV-STATUS, NAV-VELNED, NAV-PVT (NAV-PVT closes the epoch, as u-blox receivers end their epoch output with it by default
+[AID-HUI on the first epoch and every 30 s], RXM-RAWX, [RXM-SFRBX: one per tracked satellite
+per LNAV subframe completed at this epoch, ``RoverUbxEncoder._subframes``], NAV-CLOCK, NAV-SAT,
+NAV-TIMEGPS, NAV-DOP, NAV-STATUS, NAV-VELNED, NAV-PVT (NAV-PVT closes the epoch, as u-blox receivers end their epoch output with it by default
 order).  NAV-DOP is computed from the same satellites and weights as NAV-PVT's pDOP (every
 tracked satellite, unweighted), with its north and east parts; NAV-PVT's ``hMSL`` is the fix's
 ellipsoid height minus the EGM96 undulation (``archytas.geoid``), or the ellipsoid height with a
@@ -110,6 +111,9 @@ class RoverUbxEncoder:
         self._uere_sa_m = math.sqrt(p.code_sigma_m**2 + p.sa_sigma_m**2 + 1.0)
         self._uere_nosa_m = math.sqrt(p.code_sigma_m**2 + 1.0)
         self._last_hui: float | None = None
+        self._t_prev: float | None = None  # the previous epoch (subframes completed since)
+        self._tracked_since: dict[int, float] = {}  # PRN -> first epoch of its current lock
+        self._chn: dict[int, int] = {}  # PRN -> tracking channel (RXM-SFRBX chn)
         self._t_start: float | None = None  # the first epoch: NAV-STATUS msss counts from it
         self._ttff_ms: int | None = None
 
@@ -122,11 +126,7 @@ class RoverUbxEncoder:
         leap = gps_utc_leap_s(utc)
         if self._last_hui is None or t - self._last_hui >= AID_HUI_PERIOD_S - 1e-6:
             self._last_hui = t
-            c = self.rx.profile.iono_coeffs
-            g = GPSTime.from_seconds(t)
-            out.append(ubx.encode_aid_hui(ubx.IonoUtc(
-                alpha=c.alpha, beta=c.beta, leap_s=leap, utc_tow_s=int(g.tow_s) // 4096 * 4096,
-                utc_wnt=g.week % 256, utc_wnf=g.week % 256, utc_dn=1, utc_lsf=leap)))
+            out.append(ubx.encode_aid_hui(self._iono_utc(t, leap)))
         meas = tuple(
             ubx.RawxMeasurement(
                 gnss_id=ubx.GNSS_ID_GPS, sv_id=m.prn, pr_m=m.pr_m, cp_cycles=m.cp_cycles,
@@ -139,6 +139,7 @@ class RoverUbxEncoder:
                 do_std_idx=self._do_std)
             for m in ep.meas)
         out.append(ubx.encode_rawx(ubx.RawxEpoch(ep.rcv_tow_s, ep.week, leap, ep.clk_reset, meas)))
+        out.extend(self._subframes(ep, t, leap))
         itow = int(round((t % 604_800.0) * 1000.0))
         f = ep.fix
         if f.valid:
@@ -162,6 +163,52 @@ class RoverUbxEncoder:
         out.append(ubx.encode_nav_status(self._status(ep, t, itow)))
         out.append(ubx.encode_nav_velned(self._velned(ep, itow)))
         out.append(ubx.encode_nav_pvt(self._pvt(ep, itow, utc)))
+        return out
+
+    def _iono_utc(self, t: float, leap: int) -> ubx.IonoUtc:
+        """The broadcast ionosphere and UTC parameters (AID-HUI, subframe 4 page 18)."""
+        c = self.rx.profile.iono_coeffs
+        g = GPSTime.from_seconds(t)
+        return ubx.IonoUtc(alpha=c.alpha, beta=c.beta, leap_s=leap,
+                           utc_tow_s=int(g.tow_s) // 4096 * 4096, utc_wnt=g.week % 256,
+                           utc_wnf=g.week % 256, utc_dn=1, utc_lsf=leap)
+
+    def _subframes(self, ep: ReceiverEpoch, t: float, leap: int) -> list[bytes]:
+        """RXM-SFRBX for every LNAV subframe completed since the previous epoch (boundaries at
+        GPS time multiples of 6 s in (t_prev, t]) by every satellite tracked now and
+        continuously since that subframe's start: subframes 1-3 (the ephemeris broadcast at the
+        frame's start, as ``broadcast_ephemeris``: what the station re-broadcasts as 1019) and
+        subframe 4 when its page is 18 (ionosphere, UTC); the other pages of subframes 4 and 5
+        (almanac, health) are not encoded.  Consumes no randomness."""
+        prns = [m.prn for m in ep.meas]
+        for k in [k for k in self._tracked_since if k not in prns]:
+            del self._tracked_since[k]
+            self._chn.pop(k, None)
+        for k in prns:
+            self._tracked_since.setdefault(k, t)
+            if k not in self._chn:
+                used = set(self._chn.values())
+                self._chn[k] = next(c for c in range(256) if c not in used)
+        t_prev, self._t_prev = self._t_prev, t
+        if t_prev is None:
+            return []
+        out: list[bytes] = []
+        b = (math.floor((t_prev + 1e-6) / 6.0) + 1) * 6.0
+        while b <= t + 1e-6:
+            sf_id, page, count = ubx.lnav_schedule(b)
+            if sf_id <= 3 or page == ubx.LNAV_IONO_UTC_PAGE and sf_id == 4:
+                start = b - 6.0
+                frame_start = start - 6.0 * (sf_id - 1)
+                week = int(start // 604_800.0)
+                hui = self._iono_utc(start, leap) if sf_id == 4 else None
+                for k in prns:
+                    if self._tracked_since[k] > start + 1e-6:
+                        continue  # not tracked from the subframe's start
+                    eph = self.rx.broadcast_ephemeris(k, frame_start) if sf_id <= 3 else None
+                    data = ubx.lnav_subframe_data(sf_id, count, week, eph, hui)
+                    out.append(ubx.encode_rxm_sfrbx(k, ubx.lnav_sfrbx_dwrds(data),
+                                                    chn=self._chn[k]))
+            b += 6.0
         return out
 
     def _status(self, ep: ReceiverEpoch, t: float, itow: int) -> ubx.NavStatus:
