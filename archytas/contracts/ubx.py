@@ -591,8 +591,9 @@ def lnav_subframe_data(subframe_id: int, tow_count: int, week: int,
     """The 10 source data words (24 bits each, t bits zero) of subframe 1, 2 or 3 of ``eph``
     or of subframe 4 page 18 from ``iono_utc``.  ``week``: the GPS week of transmission (full;
     subframe 1 carries it modulo 1024).  Layouts and scale factors: Table 20-I (subframe 1),
-    Table 20-III (subframes 2 and 3), Table 20-X with 20.3.3.5.1.6-7 (subframe 4 page 18, the
-    page layout of Figure 20-1 sheet 8 / Table 20-V); angles in the message are semicircles."""
+    Table 20-III (subframes 2 and 3), Tables 20-IX (UTC) and 20-X (ionosphere) with
+    20.3.3.5.1.6-7 (subframe 4 page 18, the page layout of Figure 20-1 sheet 8 / Table 20-V);
+    angles in the message are semicircles."""
     b = _Bits()
     _tlm_how(b, tow_count, subframe_id, alert, anti_spoof)
     if subframe_id in (1, 2, 3) and eph is None:
@@ -636,7 +637,7 @@ def lnav_subframe_data(subframe_id: int, tow_count: int, week: int,
         b.u(eph.iode, 8, "IODE")  # word 10
         b.s(_q(eph.idot_radps, 2.0**-43, True), 14, "IDOT")
         b.u(0, 2, "t")
-    elif subframe_id == 4:  # page 18, Table 20-X; words 3-10 as 20.3.3.5.1.6-7
+    elif subframe_id == 4:  # page 18: Tables 20-IX (UTC), 20-X (ionosphere), 20.3.3.5.1.6-7
         if iono_utc is None:
             raise ValueError("subframe 4 page 18 needs the ionosphere and UTC parameters")
         h = iono_utc

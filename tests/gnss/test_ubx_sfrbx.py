@@ -11,7 +11,7 @@ Where the reference values come from:
   (parity, the t bits, the u-blox word form);
 - field values: the decoder of ``tests.helpers.lnav``, from the bit numbers of IS-GPS-200
   Tables 20-I, 20-III and 20-V / Figure 20-1 and the scale factors of Tables 20-I, 20-III and
-  20-X: every field within half an LSB of the values encoded;
+  20-IX / 20-X: every field within half an LSB of the values encoded;
 - the real consumer: Debian's RTKLIB ``convbin`` on a stream built from the contract, every
   ephemeris field and the page-18 ionosphere / UTC parameters of its RINEX output within half an
   LSB (skipped when convbin is absent).

@@ -4,7 +4,7 @@
 - IS-GPS-200 Table 20-XIV's parity equations, evaluated bit by bit (the encoder uses masks);
 - a subframe decoder from the subframe bit numbers (1..300, parity positions skipped) of
   IS-GPS-200 Tables 20-I and 20-III and of subframe 4 page 18 (Figure 20-1 sheet 8, Table 20-V),
-  with the scale factors of Tables 20-I, 20-III and 20-X;
+  with the scale factors of Tables 20-I, 20-III, 20-IX (UTC) and 20-X (ionosphere);
 - Debian's RTKLIB ``convbin`` (2.4.3 b34) run on a UBX stream, and a reader of the RINEX 3.04
   GPS navigation records it writes.
 """
@@ -105,7 +105,7 @@ SF3 = {"cic_rad": ([(61, 76)], True, 2.0**-29, False),
        "omega_dot_radps": ([(241, 264)], True, 2.0**-43, True),
        "iode3": ([(271, 278)], False, 1, False),
        "idot_radps": ([(279, 292)], True, 2.0**-43, True)}
-# subframe 4 page 18 (Figure 20-1 sheet 8; scale factors Table 20-X, 20.3.3.5.1.6-7)
+# subframe 4 page 18 (Figure 20-1 sheet 8; scale factors Tables 20-IX and 20-X, 20.3.3.5.1.6-7)
 SF4P18 = {"data_id": ([(61, 62)], False, 1, False), "sv_id": ([(63, 68)], False, 1, False),
           "a0": ([(69, 76)], True, 2.0**-30, False), "a1": ([(77, 84)], True, 2.0**-27, False),
           "a2": ([(91, 98)], True, 2.0**-24, False), "a3": ([(99, 106)], True, 2.0**-24, False),
