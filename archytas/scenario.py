@@ -468,7 +468,9 @@ def scenario_path(name_or_path: str) -> Path:
 def load_scenario(name_or_path: str) -> Scenario:
     path = scenario_path(name_or_path)
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:  # found by fuzzing: escaped as UnicodeDecodeError
+        raise ConfigError(f"{path.name}: not UTF-8 text (TOML is UTF-8): {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path.name}: not valid TOML: {exc}") from None
     return parse_scenario(raw, str(path))

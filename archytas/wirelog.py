@@ -431,8 +431,14 @@ CAN_LOG_CHUNK_BYTES = 1 << 20
 
 
 def _slow_lines(text: str) -> list[can.Message]:
-    """python-can's ``CanutilsLogReader`` on some lines (the reference parser)."""
-    return list(can.io.CanutilsLogReader(io.StringIO(text)))
+    """python-can's ``CanutilsLogReader`` on some lines (the reference parser).  A line it
+    cannot read raises ``WireLogError`` naming the line (found by fuzzing: python-can's own
+    ValueError / IndexError escaped with messages such as "too many values to unpack")."""
+    try:
+        return list(can.io.CanutilsLogReader(io.StringIO(text)))
+    except (ValueError, IndexError, TypeError, OverflowError) as exc:
+        raise WireLogError(f"can.log: not a candump -L line: {text.strip()[:80]!r} "
+                           f"({type(exc).__name__}: {exc})") from None
 
 
 def _message(ts: str, chan: int | str, cid: str, data: str, rt: str) -> can.Message:
@@ -524,11 +530,15 @@ def iter_can_log(src: Path | str, chunk_bytes: int = CAN_LOG_CHUNK_BYTES) -> Ite
     The same Messages as python-can's ``CanutilsLogReader`` (tests/ground_station prove it on the
     same file), about 3x faster: the file is read in chunks of whole lines and ordinary data
     frames are parsed by one regular expression per chunk; anything else goes line by line to
-    python-can's parser."""
+    python-can's parser.  A file that is not candump text (not UTF-8, a line python-can cannot
+    read) raises ``WireLogError``."""
     with open(src, encoding="utf-8", newline="") as f:
         tail = ""
         while True:
-            block = f.read(chunk_bytes)
+            try:
+                block = f.read(chunk_bytes)
+            except UnicodeDecodeError as exc:  # found by fuzzing: escaped as UnicodeDecodeError
+                raise WireLogError(f"can.log: not candump text (UTF-8): {exc}") from None
             if not block:
                 break
             block = tail + block

@@ -213,6 +213,13 @@ def load_yuma(text: str, ref_week: int) -> list[Ephemeris]:
     cur: dict[str, float] = {}
 
     def flush():
+        try:
+            _flush()
+        except (ValueError, OverflowError) as exc:  # e.g. "ID: inf" (int() of inf / nan)
+            raise ValueError(f"YUMA almanac: record {cur.get('prn')!r} cannot be read: "
+                             f"{type(exc).__name__}: {exc}") from None
+
+    def _flush():
         if "prn" in cur and "sqrt_a" in cur:
             wk = int(cur.get("week", ref_week % 1024))
             week = wk + 1024 * round((ref_week - wk) / 1024)
@@ -260,61 +267,77 @@ def _rnx_floats(s: str, start: int, count: int = 4) -> list[float]:
 _RNX3_LINES = {"G": 8, "E": 8, "C": 8, "J": 8, "I": 8, "R": 4, "S": 4}
 
 
+class RinexError(ValueError):
+    """A RINEX navigation file whose GPS record cannot be read (the message names the line)."""
+
+
 def load_rinex_nav(text: str) -> list[Ephemeris]:
     """Parse the GPS records of a RINEX 2.x ("N" file) or 3.x/4.x-style navigation file.  Other
-    constellations' records in a mixed 3.x file are skipped."""
+    constellations' records in a mixed 3.x file are skipped.  A GPS record that cannot be read
+    raises ``RinexError`` (a ValueError)."""
     lines = text.splitlines()
     try:
         head_end = next(i for i, ln in enumerate(lines) if "END OF HEADER" in ln)
     except StopIteration:
         return []
-    version = float(lines[0][:9]) if lines and lines[0][:9].strip() else 2.0
+    try:
+        version = float(lines[0][:9]) if lines and lines[0][:9].strip() else 2.0
+    except ValueError:
+        raise RinexError(f"RINEX header: version {lines[0][:9]!r} is not a number") from None
     body = [ln for ln in lines[head_end + 1:] if ln.strip()]
     out: list[Ephemeris] = []
     i = 0
     while i < len(body):
-        ln = body[i]
-        if version >= 3:
-            sys_ = ln[0]
-            n = _RNX3_LINES.get(sys_, 8)
-            rec = body[i:i + n]
-            i += n
-            if sys_ != "G" or len(rec) < 8:
-                continue
-            prn = int(ln[1:3])
-            y, mo, d, h, mi = (int(x) for x in ln[4:23].split()[:5])
-            sec = float(ln[4:23].split()[5])
-            first_col = 23
-            col = 4
-        else:
-            rec = body[i:i + 8]
-            i += 8
-            if len(rec) < 8:
-                break
-            prn = int(ln[0:2])
-            parts = ln[2:22].split()
-            y, mo, d, h, mi = (int(float(x)) for x in parts[:5])
-            sec = float(parts[5])
-            y += 2000 if y < 80 else (1900 if y < 100 else 0)
-            first_col = 22
-            col = 3
-        af0, af1, af2 = _rnx_floats(rec[0], first_col, 3)
-        v = [_rnx_floats(r, col) for r in rec[1:8]]
-        iode, crs, dn, m0 = v[0]
-        cuc, e, cus, sqa = v[1]
-        toe, cic, om0, cis = v[2]
-        i0, crc, om, omd = v[3]
-        idot, l2c, week, l2p = v[4]
-        _acc, health, tgd, iodc = v[5]
-        fit = v[6][1]
-        toc_gps_s = (_dt.datetime(y, mo, d, h, mi, tzinfo=_dt.UTC)
-                     + _dt.timedelta(seconds=sec) - GPS_EPOCH_UTC).total_seconds()  # GPS time
-        out.append(Ephemeris(
-            prn=prn, week=int(week), toe_s=toe, toc_s=toc_gps_s - int(week) * SECONDS_PER_WEEK,
-            sqrt_a_sqrtm=sqa, e=e, i0_rad=i0, omega0_rad=om0, omega_rad=om, m0_rad=m0,
-            delta_n_radps=dn, idot_radps=idot, omega_dot_radps=omd, cuc_rad=cuc, cus_rad=cus,
-            crc_m=crc, crs_m=crs, cic_rad=cic, cis_rad=cis, af0_s=af0, af1_sps=af1,
-            af2_sps2=af2, tgd_s=tgd, iode=int(iode), iodc=int(iodc), health=int(health),
-            fit_interval_flag=1 if fit > 4 else 0, l2_code=int(l2c), l2p_flag=int(l2p),
-        ))
+        first = i
+        try:
+            ln = body[i]
+            if version >= 3:
+                sys_ = ln[0]
+                n = _RNX3_LINES.get(sys_, 8)
+                rec = body[i:i + n]
+                i += n
+                if sys_ != "G" or len(rec) < 8:
+                    continue
+                prn = int(ln[1:3])
+                y, mo, d, h, mi = (int(x) for x in ln[4:23].split()[:5])
+                sec = float(ln[4:23].split()[5])
+                first_col = 23
+                col = 4
+            else:
+                rec = body[i:i + 8]
+                i += 8
+                if len(rec) < 8:
+                    break
+                prn = int(ln[0:2])
+                parts = ln[2:22].split()
+                y, mo, d, h, mi = (int(float(x)) for x in parts[:5])
+                sec = float(parts[5])
+                y += 2000 if y < 80 else (1900 if y < 100 else 0)
+                first_col = 22
+                col = 3
+            af0, af1, af2 = _rnx_floats(rec[0], first_col, 3)
+            v = [_rnx_floats(r, col) for r in rec[1:8]]
+            iode, crs, dn, m0 = v[0]
+            cuc, e, cus, sqa = v[1]
+            toe, cic, om0, cis = v[2]
+            i0, crc, om, omd = v[3]
+            idot, l2c, week, l2p = v[4]
+            _acc, health, tgd, iodc = v[5]
+            fit = v[6][1]
+            toc_gps_s = (_dt.datetime(y, mo, d, h, mi, tzinfo=_dt.UTC)
+                         + _dt.timedelta(seconds=sec) - GPS_EPOCH_UTC).total_seconds()  # GPS time
+            out.append(Ephemeris(
+                prn=prn, week=int(week), toe_s=toe, toc_s=toc_gps_s - int(week) * SECONDS_PER_WEEK,
+                sqrt_a_sqrtm=sqa, e=e, i0_rad=i0, omega0_rad=om0, omega_rad=om, m0_rad=m0,
+                delta_n_radps=dn, idot_radps=idot, omega_dot_radps=omd, cuc_rad=cuc, cus_rad=cus,
+                crc_m=crc, crs_m=crs, cic_rad=cic, cis_rad=cis, af0_s=af0, af1_sps=af1,
+                af2_sps2=af2, tgd_s=tgd, iode=int(iode), iodc=int(iodc), health=int(health),
+                fit_interval_flag=1 if fit > 4 else 0, l2_code=int(l2c), l2p_flag=int(l2p),
+            ))
+        except (IndexError, ValueError, OverflowError) as exc:
+            # found by fuzzing: a short epoch line escaped as IndexError; a field that is not a
+            # number, or a date out of range, as a bare ValueError / OverflowError
+            raise RinexError(f"RINEX navigation record at data line {first + 1} "
+                             f"({body[first][:24].strip()!r}): {type(exc).__name__}: {exc}"
+                             ) from None
     return out

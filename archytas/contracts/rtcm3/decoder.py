@@ -76,7 +76,9 @@ def _payload_len_ok(msg_type: int, payload: bytes) -> bool:
 class RtcmDecoder:
     """``feed(frame)`` -> decoded message or None.  Never raises.  ``accepted`` counts good
     frames; ``rejected`` counts bad ones by reason: garbage (no preamble), truncated,
-    bad_length, bad_checksum, unknown (valid frame of a type we do not decode), parse_error."""
+    bad_length, bad_checksum, unknown (valid frame of a type we do not decode), bad_field (a
+    field value the message cannot carry, e.g. an MSM satellite mask bit for a satellite ID
+    with no GPS PRN), parse_error."""
 
     TYPES = (1004, 1005, 1006, 1019, 1033, *MSM_GPS_TYPES)
 
@@ -132,7 +134,11 @@ class RtcmDecoder:
         from pyrtcm import RTCMReader  # imported lazily: pyrtcm's import is not free
 
         m = RTCMReader.parse(data)
-        out = _from_pyrtcm(msg_type, m)
+        try:
+            out = _from_pyrtcm(msg_type, m)
+        except BadField:
+            self._reject("bad_field")
+            return None
         self.accepted += 1
         self.by_type[msg_type] += 1
         return out
@@ -174,6 +180,19 @@ class RtcmDecoder:
                 out.append(msg)
             i = end
         return out
+
+
+class BadField(ValueError):
+    """A well-framed message with a field value its definition does not allow."""
+
+
+def _prn(v) -> int:
+    """pyrtcm's PRN / CELLPRN ("007"); "N/A" for an MSM satellite mask bit that names no GPS
+    satellite (found by fuzzing: int("N/A") escaped as a ValueError)."""
+    s = str(v)
+    if not s.isdigit():
+        raise BadField(f"MSM satellite ID without a GPS PRN ({s!r})")
+    return int(s)
 
 
 def _from_pyrtcm(msg_type: int, m) -> RtcmMessage:
@@ -238,7 +257,7 @@ def _msm_from_pyrtcm(msg_type: int, m) -> RtcmObservations:
         rate = None
         if ext and a("DF399") != -8192:
             rate = float(a("DF399"))
-        rough[int(a("PRN"))] = (r_ms, rate)
+        rough[_prn(a("PRN"))] = (r_ms, rate)
     pr_f, cp_f, lock_f, cnr_f = (("DF405", "DF406", "DF407", "DF408") if ext
                                  else ("DF400", "DF401", "DF402", "DF403"))
     pr_inv, cp_inv = ((-(2.0**19) * 2.0**-29, -(2.0**23) * 2.0**-31) if ext
@@ -248,7 +267,7 @@ def _msm_from_pyrtcm(msg_type: int, m) -> RtcmObservations:
         c = lambda name: getattr(m, f"{name}_{i:02d}")  # noqa: E731, B023 -- used in this pass
         if _signal_id(c("CELLSIG")) != GPS_L1CA_SIGNAL_ID:
             continue
-        prn = int(c("CELLPRN"))
+        prn = _prn(c("CELLPRN"))
         r_ms, rate = rough[prn]
         fpr, fcp = c(pr_f), c(cp_f)
         if r_ms is None or fpr == pr_inv:
