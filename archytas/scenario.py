@@ -468,7 +468,7 @@ def scenario_path(name_or_path: str) -> Path:
 def load_scenario(name_or_path: str) -> Scenario:
     path = scenario_path(name_or_path)
     try:
-        raw = tomllib.loads(path.read_bytes().decode("utf-8"))
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except UnicodeDecodeError as exc:  # found by fuzzing: escaped as UnicodeDecodeError
         raise ConfigError(f"{path.name}: not UTF-8 text (TOML is UTF-8): {exc}") from None
     except tomllib.TOMLDecodeError as exc:

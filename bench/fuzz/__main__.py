@@ -43,7 +43,8 @@ def _child(target: str, fuzzer_args: list[str]) -> None:
 
     fn = T.TARGETS[target]
     seeds = sorted((CORPUS / target).glob("*")) if (CORPUS / target).is_dir() else []
-    with atheris.instrument_imports(include=list(T.INSTRUMENT)):
+    with atheris.instrument_imports(include=list(T.INSTRUMENT_BY_TARGET.get(target,
+                                                                             T.INSTRUMENT))):
         # the targets import lazily: one pass over the seeds imports (and so instruments)
         # every module the target reaches
         for s in seeds[:50] + [None]:
@@ -64,8 +65,11 @@ _STAT = re.compile(r"stat::(\w+):\s+(\d+)")
 _COV = re.compile(r"#(\d+)\s+\w+\s+cov: (\d+) ft: (\d+)(?: corp: (\d+)/(\S+))?.*?exec/s: (\d+)")
 
 
-def run_target(target: str, runs: int, max_time: float, work: Path, max_len: int = 4096,
+def run_target(target: str, runs: int, max_time: float, work: Path, max_len: int | None = None,
                extra: list[str] | None = None) -> dict:
+    from bench.fuzz.targets import MAX_LEN
+
+    max_len = max_len or MAX_LEN.get(target, 4096)
     wdir = work / target
     cdir = work / "crashes" / target
     wdir.mkdir(parents=True, exist_ok=True)

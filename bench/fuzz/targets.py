@@ -661,3 +661,15 @@ TARGETS: dict[str, Callable[[bytes], None]] = {
 # the project's packages each target reaches (what atheris instruments for coverage), beyond the
 # shared core; third-party parsers are instrumented where they are the parser (pyubx2, pyrtcm)
 INSTRUMENT = ("archytas", "nav_computer", "ground_station", "pyubx2", "pyrtcm")
+# the stream targets are about framing and time tags: the message parsers behind them have their
+# own targets (ubx, rtcm3), and instrumented pyubx2 / pyrtcm cost them most of their speed
+INSTRUMENT_BY_TARGET = {"ubx_stream": ("archytas", "nav_computer"),
+                        "rtcm_stream": ("archytas", "nav_computer"),
+                        "framing": ("archytas", "nav_computer"),
+                        "wirelog": ("archytas",)}
+
+# libFuzzer's -max_len per target: what the parser can meet in one input (a RAWX of 32
+# measurements is 1 KB; the stream targets hold a few frames); larger only slows the search
+MAX_LEN = {"ubx": 1100, "ubx_stream": 2048, "rtcm3": 1100, "rtcm_stream": 2048, "framing": 1024,
+           "imu_can": 512, "mavlink_inbound": 1024, "gcs_telemetry": 2048, "truth": 400,
+           "faults": 1024, "scenario": 4096, "wirelog": 2048, "almanac": 2048}
