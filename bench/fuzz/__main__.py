@@ -23,6 +23,7 @@ import argparse
 import json
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -57,7 +58,12 @@ def _child(target: str, fuzzer_args: list[str]) -> None:
     def one(data: bytes) -> None:
         fn(data)
 
-    atheris.Setup([sys.argv[0], *fuzzer_args], one)
+    # libFuzzer re-executes argv[0] for -merge=1 (and -fork): a launcher that can be executed
+    launcher = Path(tempfile.gettempdir()) / f"archytas-fuzz-{target}.sh"
+    launcher.write_text(f"#!/bin/sh\nexec {shlex.quote(sys.executable)} -m bench.fuzz --child "
+                        f"{target} -- \"$@\"\n")
+    launcher.chmod(0o755)
+    atheris.Setup([str(launcher), *fuzzer_args], one)
     atheris.Fuzz()
 
 
@@ -80,8 +86,7 @@ def run_target(target: str, runs: int, max_time: float, work: Path, max_len: int
         f"-runs={runs}", f"-max_total_time={int(max_time)}", f"-max_len={max_len}",
         "-timeout=20", "-rss_limit_mb=3072", "-print_final_stats=1",
         f"-artifact_prefix={cdir}/", *(extra or [])]
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    env = _env()
     t0 = time.monotonic()
     p = subprocess.run([sys.executable, "-m", "bench.fuzz", "--child", target, "--", *args],
                        capture_output=True, text=True, env=env, cwd=str(ROOT), check=False)
@@ -108,6 +113,12 @@ def run_target(target: str, runs: int, max_time: float, work: Path, max_len: int
     }
 
 
+def _env() -> dict[str, str]:
+    """The child's environment: the repository first on the path, the caller's path kept."""
+    return dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
+
+
 def _excerpt(log: str) -> str:
     i = log.find("=== Uncaught Python exception")
     if i < 0:
@@ -115,23 +126,37 @@ def _excerpt(log: str) -> str:
     return log[i:i + 1500] if i >= 0 else log[-800:]
 
 
-def merge(targets: list[str], work: Path) -> None:
+def merge(targets: list[str], work: Path, max_files: int = 35) -> None:
     """Fold the scratch corpus into the kept one, minimised (libFuzzer ``-merge=1``: the
-    smallest set of inputs that keeps every coverage feature)."""
+    smallest set of inputs that keeps every coverage feature), then capped at ``max_files``
+    per target (the repository keeps a few hundred files: some features are given up) plus the
+    crash inputs."""
     for t in targets:
         seeds = CORPUS / t
         new = work / f"merged-{t}"
         shutil.rmtree(new, ignore_errors=True)
         new.mkdir(parents=True)
         srcs = [str(d) for d in (seeds, work / t) if d.is_dir()]
-        env = dict(os.environ, PYTHONPATH=str(ROOT))
         subprocess.run([sys.executable, "-m", "bench.fuzz", "--child", t, "--", "-merge=1",
-                        "-max_len=4096", str(new), *srcs], capture_output=True, env=env,
+                        "-max_len=4096", str(new), *srcs], capture_output=True, env=_env(),
                        cwd=str(ROOT), check=False)
         files = sorted(new.iterdir())
         if not files:
             print(f"{t}: merge produced nothing; kept corpus unchanged")
             continue
+        # the inputs of crashes found stay whatever their coverage (they are regressions)
+        keep = [f for f in seeds.glob("crash-*")] if seeds.is_dir() else []
+        tmp_keep = work / f"keep-{t}"
+        shutil.rmtree(tmp_keep, ignore_errors=True)
+        tmp_keep.mkdir(parents=True)
+        for f in keep:
+            shutil.copy(f, tmp_keep / f.name)
+        files = [f for f in files if f.name not in {k.name for k in keep}]
+        if len(files) > max_files:  # small kept corpus: evenly spaced over the sizes
+            by_size = sorted(files, key=lambda f: (f.stat().st_size, f.name))
+            step = len(by_size) / max_files
+            files = [by_size[int(k * step)] for k in range(max_files)]
+        files += sorted(tmp_keep.iterdir())
         shutil.rmtree(seeds, ignore_errors=True)
         seeds.mkdir(parents=True)
         for f in files:
@@ -197,6 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-time", type=float, default=180.0)
     ap.add_argument("--work-dir", type=Path, default=Path(tempfile.gettempdir()) / "archytas-fuzz")
     ap.add_argument("--merge", action="store_true")
+    ap.add_argument("--max-files", type=int, default=35, help="per target, with --merge")
     ap.add_argument("--seeds", type=Path, metavar="RUN_DIR")
     ap.add_argument("--list", action="store_true")
     ap.add_argument("--no-report", action="store_true")
@@ -221,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     if a.merge:
-        merge(names, a.work_dir)
+        merge(names, a.work_dir, a.max_files)
         return 0
     results = []
     for n in names:
