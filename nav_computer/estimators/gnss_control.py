@@ -50,6 +50,14 @@ from nav_computer.types import GnssEpoch
 # the Doppler fix is used only when its range rates agree to within this a-posteriori variance
 # factor (SA's dither moves each range rate differently by ~0.1-0.5 m/s: measured factors >> 3)
 DOPPLER_MAX_VARIANCE_FACTOR = 3.0
+# the largest INS error growth the INS-error judgement accepts (``GnssControl.doppler``), as an
+# acceleration error: what the covariance inflation can represent (its accelerometer-bias cap,
+# ekf.estimator.INS_INFLATE_ACCEL_MPS2 = this; a tilt capped at 0.05 rad adds g x 0.05 = 0.5).
+# 1 m/s^2 is twice the catalogue's 0.5 m/s^2 accelerometer bias step (~50 sigma of the tactical
+# bias model) and 10 x what a 0.01 rad/s gyro step tilts in 1 s; a velocity disagreement that
+# grows faster than that in one epoch is not an IMU the filter can follow but a GNSS velocity
+# error (SA's dither at its onset: 8 m/s in one epoch, measured run G t = 45 s)
+INS_ERROR_MAX_ACCEL_MPS2 = 1.0
 
 
 @dataclass(frozen=True)
@@ -239,7 +247,13 @@ class GnssControl:
         # the change of the disagreement: both fixes' noise + the INS velocity noise over 1 s
         c = fix.cov + last[2] + np.eye(3) * (self.cfg.doppler_sigma_mps**2)
         growth = float(d @ np.linalg.solve(c, d))
-        if growth > thr and float(d @ dv) > 0.0 and float(dv @ dv) > float(last[1] @ last[1]):
+        # physically possible for an INS: |d| within what INS_ERROR_MAX_ACCEL_MPS2 makes in the
+        # interval, + the gate on the change's own noise (its largest 1-sigma)
+        dt = max(t_s - last[0], 1e-3)
+        plausible = (float(np.linalg.norm(d)) <= INS_ERROR_MAX_ACCEL_MPS2 * dt
+                     + self.cfg.gate_sigma * float(np.sqrt(np.linalg.eigvalsh(c)[-1])))
+        if (growth > thr and plausible and float(d @ dv) > 0.0
+                and float(dv @ dv) > float(last[1] @ last[1])):
             if not self._recent(self.last_ins_error_t_s, t_s):
                 self.ins_errors += 1
             self.last_ins_error_t_s = t_s

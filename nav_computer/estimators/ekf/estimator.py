@@ -35,7 +35,12 @@ from nav_computer.estimators.geometry import (
     doppler_velocity,
     ranges_los,
 )
-from nav_computer.estimators.gnss_control import DopplerCheck, GnssControl, PositionCheck
+from nav_computer.estimators.gnss_control import (
+    INS_ERROR_MAX_ACCEL_MPS2,
+    DopplerCheck,
+    GnssControl,
+    PositionCheck,
+)
 from nav_computer.ins.earth import LocalLevelEarth
 from nav_computer.ins.quaternion import (
     QuaternionStrapdown,
@@ -48,7 +53,7 @@ from nav_computer.types import GnssEpoch, ImuSample, InnovationRecord, NavSoluti
 
 _B4 = [0, 1, 2, CLK]
 # caps of the INS-error covariance inflation (``EkfEstimator._inflate_ins``): 1-sigma added
-INS_INFLATE_ACCEL_MPS2 = 1.0
+INS_INFLATE_ACCEL_MPS2 = INS_ERROR_MAX_ACCEL_MPS2  # the INS-error judgement's bound
 INS_INFLATE_TILT_RAD = 0.05
 INS_INFLATE_GYRO_RADPS = 0.02  # position (ENU) and clock: the snapshot fix's states
 
