@@ -170,10 +170,15 @@ class GnssControl:
         keep = [i for i, p in enumerate(sats.prns) if not self.exclusions.is_excluded(p, epoch.t_s)]
         excluded = self.exclusions.excluded(epoch.t_s)
         if excluded != self._last_excluded:
-            # the satellite set changed under a fault: the state still carries what the fault did
-            # to it before the exclusion; the trend test starts again on the new set
+            # a satellite newly excluded: the state still carries what its fault did to it
+            # before the exclusion; the trend test starts again on the new set.  A readmission
+            # (the hold expired, the satellite gated again) carries no fault into the state and
+            # does not restart it: restarting there blinds the test for two windows (10 s) at
+            # whatever starts then (run G: G05 readmitted 0.02 s after the spoofer's onset,
+            # alarm 15 s after it instead of within 10 s)
+            if set(excluded) - set(self._last_excluded):
+                self._trend_restart(epoch.t_s)
             self._last_excluded = excluded
-            self._trend_restart(epoch.t_s)
         return sats.take(keep)
 
     def raim(self, t_s: float, sats: EpochSats, ant_enu_m: np.ndarray, clock_m: float) -> EpochSats:
