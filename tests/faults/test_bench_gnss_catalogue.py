@@ -392,9 +392,10 @@ def test_g_sky_mask_fewer_satellites_dop_and_sigma_grow_error_bounded(g_run, mod
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    "measured after session 5's emulator changes (30 s slow grid, 2 % per-satellite "
-    "troposphere, carrier model): the error exceeds the reported 3 sigma by 2.17 m (margin 1 m)"
-    " within 30 s of the 5 m burst; docs/faults.md 4.6"
+    "measured (session 6): during the burst the error stays >= 1.03 m inside 3 sigma but the gate "
+    "rejects nothing (0 rejected, largest ratio 0.61: the epoch is de-weighted by RAIM's variance "
+    "factor, so 'rejected > clean' contradicts the design); the excess is after the rx clock jump "
+    "at 133 s, inside the 30 s window (the Doppler lock-out); docs/faults.md 4.6"
 ))
 def test_g_multipath_burst_gated_covariance_still_a_bound(g_run):
     """GIVEN 5 m extra code noise on every satellite for 10 s (rover) THEN the gate rejects the
@@ -443,8 +444,9 @@ def test_g_rx_clock_jump_absorbed_as_clock_reset_no_exclusion(g_run):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    "measured after session 5's emulator changes: the error exceeds the reported 3 sigma by "
-    "3.48 m (margin 1 m) during the 1 m/s ramp before its exclusion; docs/faults.md 4.6"
+    "measured (session 6): G09 is excluded at 143 s, before the ramp, in the aftermath of the rx "
+    "clock jump (the Doppler fix locked out 135-149 s, position error 5 m, coasting at 149 s); "
+    "docs/faults.md 4.6"
 ))
 def test_g_sat_clock_ramp_excluded_soon_after_the_gate(g_run):
     """GIVEN a 1 m/s range ramp on one satellite at the rover THEN the satellite is excluded
@@ -481,9 +483,9 @@ def _offset_east_m(t_sim: float, t0: float, t1: float, rate: float) -> float:
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    "measured after session 5's emulator changes: the Doppler INS-error test takes the 0.5 m/s "
-    "spoofer for an INS error ('INS error: covariance inflated') and the trend alarm does not "
-    "fire; docs/faults.md 4.6"
+    "measured (session 6): alarmed 4 s after the onset, but the INS overshoots the spoofer once "
+    "it follows it (the Doppler fix locked out from 213 s): error / offset 1.45 at the end "
+    "(stated 0.6-1.4); docs/faults.md 4.6"
 ))
 def test_g_spoofing_trend_alarm_then_followed_then_reset(g_run):
     """GIVEN a spoofer drifting the rover's ranges east at 0.5 m/s (consistent ranges: RAIM
