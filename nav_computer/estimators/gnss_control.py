@@ -265,6 +265,13 @@ class GnssControl:
             return DopplerCheck(fix, dv, True)
         return DopplerCheck(fix, None, False)
 
+    def doppler_confirms_ins(self, t_s: float) -> bool:
+        """The latest epoch's Doppler fix (within 1.5 epoch intervals) agreed with the INS
+        velocity (chi-square(3) at P_fa, ``doppler``)."""
+        last = self._dv_last
+        return (last is not None and not last[3]
+                and 0.0 <= t_s - last[0] <= 1.5 * self.epoch_interval_s)
+
     def ins_error_active(self, t_s: float) -> bool:
         t = self.last_ins_error_t_s
         return t is not None and 0.0 <= t_s - t <= self.cfg.ins_error_hold_s

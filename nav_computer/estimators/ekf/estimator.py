@@ -117,6 +117,21 @@ class EkfEstimator:
         return np.array(self.ba, dtype=float), np.array(self.bg, dtype=float)
 
     def raise_bias_uncertainty(self, accel_sigma_mps2: float, gyro_sigma_radps: float) -> bool:
+        """The bias watch's request (bias_watch.py), refused while the Doppler fix agrees with
+        the INS velocity: an IMU error that drives the range innovations past the watch's
+        ratio moves the INS velocity by more than the Doppler's 0.05 m/s first, so with the
+        velocity confirmed the disagreement is the ranges' (a GNSS fault) -- raising the bias
+        uncertainty then lets the filter learn the GNSS error into the biases (run G: at the
+        iono storm's onset, accelerometer biases of 0.3-0.95 m/s^2 and a z gyro bias of
+        0.0145 rad/s learned, 30-100 x the tactical IMU's 1 mg / 1 deg/h).  Refused too while
+        RAIM's residual test of the latest epoch fails unresolved: that test is the ranges'
+        own consistency (Brown 1992), blind to the INS -- an IMU error moves the prior, which a
+        consistent set of ranges explains as one position and clock offset."""
+        ctl = self.control
+        if self._t_s is not None and ctl.doppler_confirms_ins(self._t_s):
+            return False
+        if ctl.last_raim is not None and not ctl.last_raim.passed:
+            return False
         self.cov.inflate_biases(accel_sigma_mps2, gyro_sigma_radps)
         return True
 
