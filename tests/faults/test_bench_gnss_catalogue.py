@@ -392,10 +392,10 @@ def test_g_sky_mask_fewer_satellites_dop_and_sigma_grow_error_bounded(g_run, mod
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    "measured (session 6): during the burst the error stays >= 1.03 m inside 3 sigma but the gate "
-    "rejects nothing (0 rejected, largest ratio 0.61: the epoch is de-weighted by RAIM's variance "
-    "factor, so 'rejected > clean' contradicts the design); the excess is after the rx clock jump "
-    "at 133 s, inside the 30 s window (the Doppler lock-out); docs/faults.md 4.6"
+    "measured (session 6): the gate rejects nothing during the burst (0 rejected, largest test "
+    "ratio 0.61): RAIM detects without isolating and the epoch is de-weighted by its variance "
+    "factor, which 'rejected > clean' contradicts; the bound holds (error >= 0.35 m inside "
+    "3 sigma over the burst + hold); docs/faults.md 4.6"
 ))
 def test_g_multipath_burst_gated_covariance_still_a_bound(g_run):
     """GIVEN 5 m extra code noise on every satellite for 10 s (rover) THEN the gate rejects the
@@ -423,8 +423,6 @@ def test_g_multipath_burst_gated_covariance_still_a_bound(g_run):
             max_h_err_m=round(g_run.max_err(t0, t1 + hold), 2))
 
 
-@pytest.mark.xfail(strict=False, reason="measured: a satellite glitch flag (ESTIMATOR_STATUS) at "
-                   "the 1 ms receiver clock jump, 133.02 s")
 def test_g_rx_clock_jump_absorbed_as_clock_reset_no_exclusion(g_run):
     """GIVEN an unannounced 1 ms receiver clock jump (300 km on every pseudorange alike, tags
     +1 ms) and its reversal at the end THEN the nav computer detects the common-mode innovation
@@ -443,11 +441,6 @@ def test_g_rx_clock_jump_absorbed_as_clock_reset_no_exclusion(g_run):
             texts=jumps, max_h_err_m=round(g_run.max_err(t0, t1 + 3.0), 2))
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "measured (session 6): G09 is excluded at 143 s, before the ramp, in the aftermath of the rx "
-    "clock jump (the Doppler fix locked out 135-149 s, position error 5 m, coasting at 149 s); "
-    "docs/faults.md 4.6"
-))
 def test_g_sat_clock_ramp_excluded_soon_after_the_gate(g_run):
     """GIVEN a 1 m/s range ramp on one satellite at the rover THEN the satellite is excluded
     (STATUSTEXT + GPS_GLITCH) no later than 2 s after its innovation test ratio first passes the
@@ -482,11 +475,6 @@ def _offset_east_m(t_sim: float, t0: float, t1: float, rate: float) -> float:
     return rate * (t_sim - t0) if t0 <= t_sim < t1 else 0.0
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "measured (session 6): alarmed 4 s after the onset, but the INS overshoots the spoofer once "
-    "it follows it (the Doppler fix locked out from 213 s): error / offset 1.45 at the end "
-    "(stated 0.6-1.4); docs/faults.md 4.6"
-))
 def test_g_spoofing_trend_alarm_then_followed_then_reset(g_run):
     """GIVEN a spoofer drifting the rover's ranges east at 0.5 m/s (consistent ranges: RAIM
     cannot see it) THEN
