@@ -512,8 +512,6 @@ def test_g_spoofing_trend_alarm_then_followed_then_reset(g_run):
     )
 
 
-@pytest.mark.xfail(strict=False, reason="measured: one 'spoofing suspected' at 172.2 s, 2 s after "
-                   "the 20 s satellite clock ramp ends (its exclusion's aftermath)")
 def test_no_spoof_false_alarm(g_run, l_run):
     """The trend alarm raised nowhere but in the spoofing window (+ its end transient) of run G
     and nowhere in run L (link faults, a wrong station position included)."""
