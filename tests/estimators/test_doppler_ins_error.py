@@ -55,3 +55,17 @@ def test_ramp_is_an_ins_error_and_a_step_is_not():
             assert verdicts[2] == (True, True) and "ins_error" in ctl.flags(2.0, True)
         else:
             assert verdicts[2] == (False, False) and ctl.ins_errors == 0
+
+
+def test_a_growth_no_ins_can_make_is_not_an_ins_error():
+    """A disagreement that grows by 8 m/s in one 1 s epoch (SA's dither at its onset, run G
+    t = 45 s) is beyond INS_ERROR_MAX_ACCEL_MPS2 x T + the gate on its noise: not an INS error,
+    not fused; the same growth at 0.5 m/s per epoch (the catalogue's bias step) is one."""
+    cfg = EstimatorConfig()
+    v = np.array([30.0, 0.0, 0.0])
+    p_vv = np.eye(3) * 0.01**2
+    for offsets, want in (([0.0, 0.5, 8.5], False), ([0.0, 0.5, 1.0], True)):
+        ctl = GnssControl(cfg, TangentPlane(0.6, -2.1, 40.0))
+        for k, off in enumerate(offsets):
+            chk = ctl.doppler(float(k), _sats(v, seed=k), np.zeros(3), v - [off, 0, 0], p_vv)
+        assert chk.ins_error is want and (chk.innovation_mps is not None) is want
