@@ -50,6 +50,14 @@ from nav_computer.types import GnssEpoch
 # the Doppler fix is used only when its range rates agree to within this a-posteriori variance
 # factor (SA's dither moves each range rate differently by ~0.1-0.5 m/s: measured factors >> 3)
 DOPPLER_MAX_VARIANCE_FACTOR = 3.0
+# the largest INS error growth the INS-error judgement accepts (``GnssControl.doppler``), as an
+# acceleration error: what the covariance inflation can represent (its accelerometer-bias cap,
+# ekf.estimator.INS_INFLATE_ACCEL_MPS2 = this; a tilt capped at 0.05 rad adds g x 0.05 = 0.5).
+# 1 m/s^2 is twice the catalogue's 0.5 m/s^2 accelerometer bias step (~50 sigma of the tactical
+# bias model) and 10 x what a 0.01 rad/s gyro step tilts in 1 s; a velocity disagreement that
+# grows faster than that in one epoch is not an IMU the filter can follow but a GNSS velocity
+# error (SA's dither at its onset: 8 m/s in one epoch, measured run G t = 45 s)
+INS_ERROR_MAX_ACCEL_MPS2 = 1.0
 
 
 @dataclass(frozen=True)
@@ -162,10 +170,15 @@ class GnssControl:
         keep = [i for i, p in enumerate(sats.prns) if not self.exclusions.is_excluded(p, epoch.t_s)]
         excluded = self.exclusions.excluded(epoch.t_s)
         if excluded != self._last_excluded:
-            # the satellite set changed under a fault: the state still carries what the fault did
-            # to it before the exclusion; the trend test starts again on the new set
+            # a satellite newly excluded: the state still carries what its fault did to it
+            # before the exclusion; the trend test starts again on the new set.  A readmission
+            # (the hold expired, the satellite gated again) carries no fault into the state and
+            # does not restart it: restarting there blinds the test for two windows (10 s) at
+            # whatever starts then (run G: G05 readmitted 0.02 s after the spoofer's onset,
+            # alarm 15 s after it instead of within 10 s)
+            if set(excluded) - set(self._last_excluded):
+                self._trend_restart(epoch.t_s)
             self._last_excluded = excluded
-            self._trend_restart(epoch.t_s)
         return sats.take(keep)
 
     def raim(self, t_s: float, sats: EpochSats, ant_enu_m: np.ndarray, clock_m: float) -> EpochSats:
@@ -239,12 +252,25 @@ class GnssControl:
         # the change of the disagreement: both fixes' noise + the INS velocity noise over 1 s
         c = fix.cov + last[2] + np.eye(3) * (self.cfg.doppler_sigma_mps**2)
         growth = float(d @ np.linalg.solve(c, d))
-        if growth > thr and float(d @ dv) > 0.0 and float(dv @ dv) > float(last[1] @ last[1]):
+        # physically possible for an INS: |d| within what INS_ERROR_MAX_ACCEL_MPS2 makes in the
+        # interval, + the gate on the change's own noise (its largest 1-sigma)
+        dt = max(t_s - last[0], 1e-3)
+        plausible = (float(np.linalg.norm(d)) <= INS_ERROR_MAX_ACCEL_MPS2 * dt
+                     + self.cfg.gate_sigma * float(np.sqrt(np.linalg.eigvalsh(c)[-1])))
+        if (growth > thr and plausible and float(d @ dv) > 0.0
+                and float(dv @ dv) > float(last[1] @ last[1])):
             if not self._recent(self.last_ins_error_t_s, t_s):
                 self.ins_errors += 1
             self.last_ins_error_t_s = t_s
             return DopplerCheck(fix, dv, True)
         return DopplerCheck(fix, None, False)
+
+    def doppler_confirms_ins(self, t_s: float) -> bool:
+        """The latest epoch's Doppler fix (within 1.5 epoch intervals) agreed with the INS
+        velocity (chi-square(3) at P_fa, ``doppler``)."""
+        last = self._dv_last
+        return (last is not None and not last[3]
+                and 0.0 <= t_s - last[0] <= 1.5 * self.epoch_interval_s)
 
     def ins_error_active(self, t_s: float) -> bool:
         t = self.last_ins_error_t_s

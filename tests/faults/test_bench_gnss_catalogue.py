@@ -392,9 +392,10 @@ def test_g_sky_mask_fewer_satellites_dop_and_sigma_grow_error_bounded(g_run, mod
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    "measured after session 5's emulator changes (30 s slow grid, 2 % per-satellite "
-    "troposphere, carrier model): the error exceeds the reported 3 sigma by 2.17 m (margin 1 m)"
-    " within 30 s of the 5 m burst; docs/faults.md 4.6"
+    "measured (session 6): the gate rejects nothing during the burst (0 rejected, largest test "
+    "ratio 0.61): RAIM detects without isolating and the epoch is de-weighted by its variance "
+    "factor, which 'rejected > clean' contradicts; the bound holds (error >= 0.35 m inside "
+    "3 sigma over the burst + hold); docs/faults.md 4.6"
 ))
 def test_g_multipath_burst_gated_covariance_still_a_bound(g_run):
     """GIVEN 5 m extra code noise on every satellite for 10 s (rover) THEN the gate rejects the
@@ -422,8 +423,6 @@ def test_g_multipath_burst_gated_covariance_still_a_bound(g_run):
             max_h_err_m=round(g_run.max_err(t0, t1 + hold), 2))
 
 
-@pytest.mark.xfail(strict=False, reason="measured: a satellite glitch flag (ESTIMATOR_STATUS) at "
-                   "the 1 ms receiver clock jump, 133.02 s")
 def test_g_rx_clock_jump_absorbed_as_clock_reset_no_exclusion(g_run):
     """GIVEN an unannounced 1 ms receiver clock jump (300 km on every pseudorange alike, tags
     +1 ms) and its reversal at the end THEN the nav computer detects the common-mode innovation
@@ -442,10 +441,6 @@ def test_g_rx_clock_jump_absorbed_as_clock_reset_no_exclusion(g_run):
             texts=jumps, max_h_err_m=round(g_run.max_err(t0, t1 + 3.0), 2))
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "measured after session 5's emulator changes: the error exceeds the reported 3 sigma by "
-    "3.48 m (margin 1 m) during the 1 m/s ramp before its exclusion; docs/faults.md 4.6"
-))
 def test_g_sat_clock_ramp_excluded_soon_after_the_gate(g_run):
     """GIVEN a 1 m/s range ramp on one satellite at the rover THEN the satellite is excluded
     (STATUSTEXT + GPS_GLITCH) no later than 2 s after its innovation test ratio first passes the
@@ -480,11 +475,6 @@ def _offset_east_m(t_sim: float, t0: float, t1: float, rate: float) -> float:
     return rate * (t_sim - t0) if t0 <= t_sim < t1 else 0.0
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "measured after session 5's emulator changes: the Doppler INS-error test takes the 0.5 m/s "
-    "spoofer for an INS error ('INS error: covariance inflated') and the trend alarm does not "
-    "fire; docs/faults.md 4.6"
-))
 def test_g_spoofing_trend_alarm_then_followed_then_reset(g_run):
     """GIVEN a spoofer drifting the rover's ranges east at 0.5 m/s (consistent ranges: RAIM
     cannot see it) THEN
@@ -522,8 +512,6 @@ def test_g_spoofing_trend_alarm_then_followed_then_reset(g_run):
     )
 
 
-@pytest.mark.xfail(strict=False, reason="measured: one 'spoofing suspected' at 172.2 s, 2 s after "
-                   "the 20 s satellite clock ramp ends (its exclusion's aftermath)")
 def test_no_spoof_false_alarm(g_run, l_run):
     """The trend alarm raised nowhere but in the spoofing window (+ its end transient) of run G
     and nowhere in run L (link faults, a wrong station position included)."""
