@@ -49,10 +49,6 @@ WATCHDOG_SLACK_S = 0.1
 # bench runs faster (measured: 8.9 s down meant to be 1 s of sim lasted past a 4 s run), so the
 # link-flap run (FLAP_RUN_S) outlasts the outage several times over
 OUTAGE_SIM_S = 0.6
-# while the link is down the bench runs slower than before it (every IMU send fails; measured on
-# a loaded host: 0.068 sim s per wall s down against 0.177 before, 0.38x), so the wall time of
-# the outage is sized for a bench at 0.3x its rate before it: at least OUTAGE_SIM_S of sim
-OUTAGE_SLOWDOWN = 0.3
 FLAP_RUN_S = 7.0
 # every node but the ground station (MAVLink monitor and dashboard: not compared here); in the
 # one-CPU guest each process less shortens the start, when every node imports at once
@@ -177,8 +173,7 @@ def test_candump_on_the_live_bus_equals_can_log_and_cantools_reads_it(runs):
 
 class _LinkFlapper:
     """Takes vcan0 down once the bench has sent ``after_sim_s`` of IMU samples, for about
-    at least ``OUTAGE_SIM_S`` of sim time (the wall time from the sim rate measured just before
-    and ``OUTAGE_SLOWDOWN``)."""
+    ``OUTAGE_SIM_S`` of sim time (the wall time from the sim rate measured just before)."""
 
     def __init__(self, after_sim_s: float = 1.0) -> None:
         self.after_sim_s = after_sim_s
@@ -209,8 +204,7 @@ class _LinkFlapper:
                     break
             w0, s0 = next((w, s) for w, s in seen if s >= t - 0.5)
             self.rate = (t - s0) / max(1e-3, time.monotonic() - w0)  # sim s per wall s
-            self.down_wall_s = min(30.0, max(1.0, OUTAGE_SIM_S
-                                             / max(OUTAGE_SLOWDOWN * self.rate, 1e-3)))
+            self.down_wall_s = min(30.0, max(1.0, OUTAGE_SIM_S / max(self.rate, 1e-3)))
             subprocess.run([IP, "link", "set", CHANNEL, "down"], check=True, timeout=10)
             time.sleep(self.down_wall_s)
         finally:
