@@ -368,6 +368,20 @@ def _scalar(inp: Input, ftype: str, fname: str, name: str):
     return v - (1 << bits) if v >= 1 << (bits - 1) else v
 
 
+def _mav_bytes(inp: Input, names: tuple[str, ...], enc, limit: int) -> bytes:
+    """The fuzzed datagram: the raw rest of the input (first byte odd), else well-formed
+    messages of ``names`` packed by ``enc`` up to ``limit`` bytes."""
+    if inp.u(1) & 1:
+        return inp.rest()
+    raw = b""
+    while inp.left() and len(raw) < limit:
+        try:
+            raw += _mav_message(inp, names).pack(enc)
+        except (struct.error, ValueError, TypeError, OverflowError):
+            continue  # pymavlink cannot pack it: no such message exists on the wire
+    return raw
+
+
 def _mav_message(inp: Input, names: tuple[str, ...]):
     from pymavlink.dialects.v20 import common as mav
 
@@ -391,18 +405,8 @@ def mavlink_inbound(data: bytes) -> None:
     from nav_computer.mavlink.inbound import _reset
 
     out = _mavlink_out()
-    inp = Input(data)
-    mode = inp.u(1)
-    enc = mav.MAVLink(None, srcSystem=255, srcComponent=190)
-    if mode & 1:
-        raw = inp.rest()
-    else:
-        raw = b""
-        while inp.left() and len(raw) < 2000:
-            try:
-                raw += _mav_message(inp, _INBOUND_TYPES).pack(enc)
-            except (struct.error, ValueError, TypeError, OverflowError):
-                continue  # pymavlink cannot pack it: no such message exists on the wire
+    raw = _mav_bytes(Input(data), _INBOUND_TYPES, mav.MAVLink(None, srcSystem=255,
+                                                                 srcComponent=190), 2000)
     rx = out._rx
     _reset(rx)
     try:
@@ -451,18 +455,8 @@ def gcs_telemetry(data: bytes) -> None:
 
         _GEO.append(Geometry.from_scenario(load_scenario("approach")))
     geo = _GEO[0]
-    inp = Input(data)
-    mode = inp.u(1)
-    enc = mav.MAVLink(None, srcSystem=1, srcComponent=1)
-    if mode & 1:
-        raw = inp.rest()
-    else:
-        raw = b""
-        while inp.left() and len(raw) < 3000:
-            try:
-                raw += _mav_message(inp, _GCS_TYPES).pack(enc)
-            except (struct.error, ValueError, TypeError, OverflowError):
-                continue
+    raw = _mav_bytes(Input(data), _GCS_TYPES, mav.MAVLink(None, srcSystem=1, srcComponent=1),
+                     3000)
     dec = mav.MAVLink(None)
     dec.robust_parsing = True
     st = LiveState(geo)

@@ -8,7 +8,6 @@ RTCM 3 parser) for the frames put back together; RTCM 10403.3 (frames up to 1029
 from __future__ import annotations
 
 import os
-import socket
 
 import pytest
 
@@ -20,6 +19,7 @@ from nav_computer.core import NavComputer
 from nav_computer.mavlink.rtcm_inject import RtcmTooLong, fragments
 from nav_computer.output import TangentPlane
 from tests.helpers.nav_wiresim import FakeEstimator, WireSim, feed, scenario
+from tests.helpers.net import free_udp_port
 
 
 class Reassembler:
@@ -75,14 +75,8 @@ def test_a_frame_longer_than_four_fragments_is_refused():
         fragments(bytes(721), 0)
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _run(tmp_path, forward: bool):
-    port = _free_port()
+    port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
     sc = scenario()
     sim = WireSim(sc)
