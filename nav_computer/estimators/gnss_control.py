@@ -68,26 +68,37 @@ class InitialFix:
     clock_m: float
     drift_mps: float
     pos_clock_cov: np.ndarray  # (4, 4) of the second fix
+    vel_cov: np.ndarray  # (3, 3) of the velocity (the two fixes' covariances over dt^2)
+    drift_var: float  # of the drift, likewise
 
 
 class TwoEpochInit:
-    """Start: a snapshot fix at two epochs gives position, velocity, clock and drift."""
+    """Start: a snapshot fix at two epochs gives position, velocity, clock and drift.
+
+    The velocity and drift are differences of two fixes whose errors are taken as independent
+    (code noise, and the white part of the corrections' errors, dominate over one epoch), so
+    their covariance is (P_0 + P_1) / dt^2 per axis and with its correlations: the vertical's
+    is about VDOP^2 / HDOP^2 times the horizontal's, which a single east variance for all
+    three axes understated 3.5 times (measured: half-doublet, thesis-1994, seed 1994, a
+    vertical velocity 11.4 m/s off at 1.75 m/s sigma, after which every epoch was rejected)."""
 
     def __init__(self, min_sats: int) -> None:
         self.min_sats = min_sats
-        self._first: tuple[float, np.ndarray, float] | None = None
+        self._first: tuple[float, np.ndarray, float, np.ndarray] | None = None
 
     def offer(self, t_s: float, sats: EpochSats) -> InitialFix | None:
         if len(sats.prns) < max(4, self.min_sats):
             return None
         fix = snapshot_fix(sats)
         if self._first is None or t_s - self._first[0] < 0.05 or t_s - self._first[0] > 5.0:
-            self._first = (t_s, fix.pos_enu_m, fix.clock_m)
+            self._first = (t_s, fix.pos_enu_m, fix.clock_m, fix.cov)
             return None
-        t0, p0, c0 = self._first
+        t0, p0, c0, cov0 = self._first
         dt = t_s - t0
+        diff_cov = (cov0 + fix.cov) / (dt * dt)
         return InitialFix(t_s, fix.pos_enu_m, (fix.pos_enu_m - p0) / dt, fix.clock_m,
-                          (fix.clock_m - c0) / dt, fix.cov)
+                          (fix.clock_m - c0) / dt, fix.cov, diff_cov[:3, :3].copy(),
+                          float(diff_cov[3, 3]))
 
 
 @dataclass(frozen=True)

@@ -350,10 +350,10 @@ class ComplementaryEstimator:
         x[cd.IDX_DRIFT] = fix.drift_mps
         p = np.zeros((cd.N_STATES, cd.N_STATES))
         p[0:3, 0:3] = np.eye(3) * self.cfg.accel_bias_sigma_mps2**2
-        p[5:8, 5:8] = np.eye(3) * 2.0 * fix.pos_clock_cov[0, 0]  # differenced fixes
+        p[5:8, 5:8] = fix.vel_cov  # differenced fixes (TwoEpochInit)
         blk = [8, 9, 10, cd.IDX_CLK]
         p[np.ix_(blk, blk)] = fix.pos_clock_cov
-        p[cd.IDX_DRIFT, cd.IDX_DRIFT] = 2.0 * fix.pos_clock_cov[3, 3]
+        p[cd.IDX_DRIFT, cd.IDX_DRIFT] = fix.drift_var
         self._p = p
         self._p_t_s = fix.t_s
         self._prev = None

@@ -369,11 +369,13 @@ class EkfEstimator:
         p = np.zeros((N, N))
         blk = [0, 1, 2, CLK]
         p[np.ix_(blk, blk)] = fix.pos_clock_cov
-        p[V_, V_] = np.eye(3) * max(2.0 * fix.pos_clock_cov[0, 0], cfg.init_vel_sigma_mps**2)
+        # the differenced fixes' covariance, never tighter than the configured initial sigma
+        p[V_, V_] = fix.vel_cov + np.eye(3) * max(
+            0.0, cfg.init_vel_sigma_mps**2 - float(np.min(np.linalg.eigvalsh(fix.vel_cov))))
         p[TH, TH] = np.diag([cfg.init_tilt_sigma_rad**2] * 2 + [cfg.init_yaw_sigma_rad**2])
         p[BA, BA] = np.eye(3) * cfg.accel_bias_sigma_mps2**2
         p[BG, BG] = np.eye(3) * cfg.gyro_bias_sigma_radps**2
-        p[DRF, DRF] = max(2.0 * fix.pos_clock_cov[3, 3], cfg.init_clock_drift_sigma_mps**2)
+        p[DRF, DRF] = max(fix.drift_var, cfg.init_clock_drift_sigma_mps**2)
         self.p = p
         self._initialised = True
         self.control.coast.fused(fix.t_s)
