@@ -296,6 +296,18 @@ CATALOGUE: dict[str, KindSpec] = {k.kind: k for k in (
                  "for the next preamble, as the receiver's own slips")),
              "carrier-phase cycle slips at one receiver (the receiver's own slips besides)",
              "GNSS emulator: carrier tracking"),
+    KindSpec("jamming", "gnss", GNSS_DEVICES,
+             (_f("js_db", 40.0, "jammer-to-signal power ratio at the antenna at the fault's start, "
+                 "dB (over the -130 dBm minimum received L1 C/A power)", -30.0, 120.0),
+              _f("ramp_db_per_s", 0.0, "J/S change per second while it lasts (+ = an approaching "
+                 "jammer)", -50.0, 50.0),
+              _f("q", 2.0, "spectral separation coefficient Q: 1 narrowband at the carrier, 1.5 "
+                 "matched spread spectrum, 2 broadband noise (Kaplan & Hegarty, Understanding "
+                 "GPS 2nd ed., ch. 9)", 0.1, 10.0)),
+             "RF interference at one receiver: every satellite's C/N0 falls to the effective "
+             "1 / (1/(C/N0) + (J/S)/(Q Rc)); code and carrier noise follow it and a satellite "
+             "below the carrier loop's threshold loses lock, the weakest first",
+             "GNSS emulator: C/N0, tracking loops and lock"),
     KindSpec("rx_clock_jump", "gnss", GNSS_DEVICES,
              (_f("jump_s", 1e-3, "receiver clock bias step, s (u-blox resets by whole ms)",
                  -1.0, 1.0),),

@@ -33,6 +33,8 @@ Sign conventions (docs/faults.md repeats them):
 - ``station_position_offset_enu_m``: displacement of the ARP announced in RTCM 1005 (the
   measurements stay from the true position).
 - ``gnss_stuck``: True -> the receiver repeats its measurements of the fault's first epoch.
+- ``jamming_term``: the sum over active jammers of (J/S) / Q, linear (J/S = js_db + ramp_db_per_s
+  x elapsed): the receiver's effective C/N0 is 1 / (1 / (C/N0) + term / Rc), Rc = 1.023e6 chip/s.
 - ``cycle_slips``: half cycles ADDED to one satellite's carrier-phase ambiguity (+ = the phase
   grows), at the fault's start and every ``every_s`` while it lasts; ``keep_lock`` = the receiver
   does not notice (lock time, halfCyc unchanged).
@@ -165,6 +167,15 @@ def multipath_extra_sigma_m(board: FaultBoard, t_s: float, prn: int,
         if f.params["prn"] in (0, prn):
             var += f.params["sigma_m"] ** 2
     return math.sqrt(var)
+
+
+def jamming_term(board: FaultBoard, t_s: float, target: str | None = None) -> float:
+    """Sum of (J/S) / Q over the active jammers, linear (0.0: none): interference powers add."""
+    term = 0.0
+    for f in _act(board, "jamming", t_s, target):
+        js_db = f.params["js_db"] + f.params["ramp_db_per_s"] * f.elapsed_s(t_s)
+        term += 10.0 ** (js_db / 10.0) / f.params["q"]
+    return term
 
 
 def cycle_slips(board: FaultBoard, t_prev_s: float | None, t_s: float, prn: int,

@@ -50,6 +50,7 @@ class EpochFaults:
     spoof_offset_enu_m: tuple[float, float, float]
     spoof_rate_enu_mps: tuple[float, float, float]
     iono_gradient_en: tuple[float, float] = (0.0, 0.0)  # m/m added to the rover's gradient field
+    jam_term: float = 0.0  # sum of (J/S) / Q of the jammers at this receiver (gnss_effects)
 
     @property
     def spoofing(self) -> bool:
@@ -110,8 +111,9 @@ class ReceiverFaults:
             spoof = G.spoofing_offset_enu_m(b, t)
             spoof_rate = G.spoofing_rate_enu_mps(b, t)
             grad = G.iono_gradient_en_m_per_m(b, t)
+        jam = G.jamming_term(b, t) if b.active("jamming", t) else 0.0
         return EpochFaults(t, kinds, off, G.gnss_stuck(b, t), G.sa_enabled(b, t), G.iono_scale(b, t),
-                           G.rx_clock_jump_s(b, t), spoof, spoof_rate, grad)
+                           G.rx_clock_jump_s(b, t), spoof, spoof_rate, grad, jam)
 
     # ------------------------------------------------------------------ per satellite
 

@@ -105,7 +105,13 @@ from archytas.gnss.errors import cn0_dbhz as nominal_cn0
 from archytas.gnss.fault_model import MULTIPATH_CARRIER_FRAC, NO_FAULTS, ReceiverFaults
 from archytas.gnss.geometry import NAN_DOP, Dop, dop, elevation_azimuth
 from archytas.gnss.profiles import GnssProfile, clock_spectral_densities, get_profile
-from archytas.gnss.tracking import dll_sigma_m, pll_sigma_m
+from archytas.gnss.tracking import (
+    REACQUISITION_MARGIN_DB,
+    dll_sigma_m,
+    jammed_cn0_dbhz,
+    pll_lock_threshold_dbhz,
+    pll_sigma_m,
+)
 from archytas.gnss.windup import PhaseWindup
 
 MS_CYCLES = 1_575_420  # carrier cycles of L1 in 1 ms
@@ -231,6 +237,8 @@ class Receiver:
         self.slips = 0
         self.slips_by_kind: dict[str, int] = {"half": 0, "cycles": 0, "loss": 0}
         self.slips_injected = 0  # the cycle_slip fault's (not in slips / slips_by_kind)
+        self.jam_lock_losses = 0  # satellites lost to the jamming fault (tracking.py)
+        self._jam_lost: set[int] = set()  # PRNs not tracked under it until reacquired
         # half cycles and slip kinds: a stream of their own, so that the seed's draws are kept
         self._trk_rng = np.random.default_rng([self.seed, rid, 4])
         self.windup = PhaseWindup() if p.windup_on else None
@@ -305,6 +313,29 @@ class Receiver:
         """The receiver clock's offset from GPS time (after its ms jumps)."""
         return self.clock.bias_s - self.ms_jumps * 1e-3
 
+    def _jam_tracking(self, prn: np.ndarray, el: np.ndarray, jam_term: float,
+                      vis: np.ndarray) -> np.ndarray:
+        """The visible satellites the jammer leaves tracked (``vis`` filtered): a satellite
+        whose effective C/N0 (true, without the measurement jitter) falls below the carrier
+        loop's lock threshold is lost, the weakest first as the J/S rises; it is reacquired
+        once REACQUISITION_MARGIN_DB above the threshold (tracking.py), with a new ambiguity."""
+        p = self.profile
+        cn0 = jammed_cn0_dbhz(nominal_cn0(el, p.cn0_zenith_dbhz, p.cn0_horizon_drop_db), jam_term)
+        thr = pll_lock_threshold_dbhz(p.pll_bandwidth_hz, p.predetection_s)
+        keep = np.ones(len(vis), dtype=bool)
+        for j, k in enumerate(int(x) for x in prn):
+            if k in self._jam_lost:
+                if cn0[j] >= thr + REACQUISITION_MARGIN_DB:
+                    self._jam_lost.discard(k)
+                else:
+                    keep[j] = False
+            elif cn0[j] < thr:
+                self._jam_lost.add(k)
+                self.jam_lock_losses += 1
+                keep[j] = False
+        self._jam_lost &= {int(x) for x in prn}  # set: a satellite gone below the mask
+        return vis[keep]
+
     def epoch(self, t_gps_s: float, pos_ecef_m, vel_ecef_mps=(0.0, 0.0, 0.0),
               lat_rad: float | None = None, lon_rad: float | None = None,
               alt_m: float | None = None,
@@ -340,6 +371,8 @@ class Receiver:
             hidden = self.faults.masked(prn_all[vis], el[vis], az[vis], u_enu[vis], attitude_rad)
             if hidden:
                 vis = np.array([i for i in vis if int(prn_all[i]) not in hidden], dtype=int)
+        if (fx.jam_term > 0.0 or self._jam_lost) and len(vis):
+            vis = self._jam_tracking(prn_all[vis], el[vis], fx.jam_term, vis)
         prn = prn_all[vis]
         el, az, u_enu = el[vis], az[vis], u_enu[vis]
         n = len(vis)
@@ -380,7 +413,8 @@ class Receiver:
         sa = self.common.sa_m(prn, t, on=sa_on)
         sa_dot = self.common.sa_rate_mps(prn, t, on=sa_on)
         satclk_m = C_MPS * st.clock_s[vis] + self.common.satclk_m(prn, t)
-        cn0_true = nominal_cn0(el, p.cn0_zenith_dbhz, p.cn0_horizon_drop_db)
+        cn0_nominal = nominal_cn0(el, p.cn0_zenith_dbhz, p.cn0_horizon_drop_db)
+        cn0_true = jammed_cn0_dbhz(cn0_nominal, fx.jam_term)
         cn0 = cn0_true + p.cn0_sigma_db * self.rng.standard_normal(n)  # as measured
         if p.tracking_loop:  # thermal noise at the true C/N0; the estimate at the measured one
             sig = dll_sigma_m(cn0_true, p.dll_bandwidth_hz, p.dll_spacing_chips, p.predetection_s)
@@ -394,6 +428,15 @@ class Receiver:
                 sig = np.full(n, p.code_sigma_m)
             sig_est = sig
             sig_cp = sig_cp_est = p.carrier_sigma_m
+            if fx.jam_term > 0.0:  # the profile's noise holds at the nominal C/N0; a jammer
+                # raises it as the loops' thermal jitter grows (tracking.py formulas)
+                args = (p.dll_bandwidth_hz, p.dll_spacing_chips, p.predetection_s)
+                if not p.code_sigma_scale_cn0:  # (else already scaled by the measured C/N0)
+                    sig = sig_est = sig * dll_sigma_m(cn0_true, *args) \
+                        / dll_sigma_m(cn0_nominal, *args)
+                sig_cp = sig_cp_est = p.carrier_sigma_m * (
+                    pll_sigma_m(cn0_true, p.pll_bandwidth_hz, p.predetection_s)
+                    / pll_sigma_m(cn0_nominal, p.pll_bandwidth_hz, p.predetection_s))
         noise = sig * self.rng.standard_normal(n)
         if p.mp_on:
             if self._mp_curve is not None:

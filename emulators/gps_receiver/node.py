@@ -342,6 +342,7 @@ class RoverEmulator:
             "cycle_slips": self.rx.slips,
             "cycle_slips_by_kind": dict(self.rx.slips_by_kind),
             "cycle_slips_injected": self.rx.slips_injected,
+            "jamming_lock_losses": self.rx.jam_lock_losses,
             "profile": sc.gnss.profile,
             "rate_hz": sc.gnss.rate_hz,
             "link": dict(self.pub.stats),

@@ -225,6 +225,7 @@ class StationEmulator:
             "sats_in_view_max": max(self.n_view) if self.n_view else 0,
             "mean_pdop": float(np.mean(self.pdops)) if self.pdops else None,
             "clock_resets": self.rx.clock_resets,
+            "jamming_lock_losses": self.rx.jam_lock_losses,
             "station_id": self.enc.station_id,
             "observations": self.enc.observations,
             "arp_ecef_m": [float(v) for v in self.pos],
