@@ -308,6 +308,16 @@ CATALOGUE: dict[str, KindSpec] = {k.kind: k for k in (
              "1 / (1/(C/N0) + (J/S)/(Q Rc)); code and carrier noise follow it and a satellite "
              "below the carrier loop's threshold loses lock, the weakest first",
              "GNSS emulator: C/N0, tracking loops and lock"),
+    KindSpec("meaconing", "gnss", GNSS_DEVICES,
+             (_f("lat_deg", REQUIRED, "the meaconer's antenna latitude, deg", -90.0, 90.0),
+              _f("lon_deg", REQUIRED, "its longitude, deg", -180.0, 180.0),
+              _f("alt_m", 0.0, "its height over the ellipsoid, m", -500.0, 20000.0),
+              _f("delay_us", 5.0, "its receive-to-transmit delay, microseconds", 0.0, 1000.0)),
+             "the real signals received at another place and rebroadcast, stronger and later: "
+             "the receiver reacquires on them and measures the meaconer's ranges plus the path "
+             "meaconer -> antenna and the delay (its solution: the meaconer's position, its "
+             "clock late); lock lost at the start and at the end",
+             "GNSS emulator: ranging geometry"),
     KindSpec("rx_clock_jump", "gnss", GNSS_DEVICES,
              (_f("jump_s", 1e-3, "receiver clock bias step, s (u-blox resets by whole ms)",
                  -1.0, 1.0),),

@@ -33,6 +33,10 @@ Sign conventions (docs/faults.md repeats them):
 - ``station_position_offset_enu_m``: displacement of the ARP announced in RTCM 1005 (the
   measurements stay from the true position).
 - ``gnss_stuck``: True -> the receiver repeats its measurements of the fault's first epoch.
+- ``meaconer``: (lat_deg, lon_deg, alt_m, delay_s) of the newest active meaconer, or None; the
+  receiver ranges every satellite from the meaconer's antenna (its sky, its atmosphere, the
+  satellites at the earlier transmit time) and ADDS |meaconer - antenna| + c delay to code and
+  carrier alike (Doppler: the rate of that path); its own clock and noise stay.
 - ``jamming_term``: the sum over active jammers of (J/S) / Q, linear (J/S = js_db + ramp_db_per_s
   x elapsed): the receiver's effective C/N0 is 1 / (1 / (C/N0) + term / Rc), Rc = 1.023e6 chip/s.
 - ``cycle_slips``: half cycles ADDED to one satellite's carrier-phase ambiguity (+ = the phase
@@ -167,6 +171,16 @@ def multipath_extra_sigma_m(board: FaultBoard, t_s: float, prn: int,
         if f.params["prn"] in (0, prn):
             var += f.params["sigma_m"] ** 2
     return math.sqrt(var)
+
+
+def meaconer(board: FaultBoard, t_s: float,
+             target: str | None = None) -> tuple[float, float, float, float] | None:
+    """(lat_deg, lon_deg, alt_m, delay_s) of the newest active meaconing fault, or None."""
+    faults = _act(board, "meaconing", t_s, target)
+    if not faults:
+        return None
+    p = faults[-1].params  # the strongest (newest) rebroadcast captures the receiver
+    return p["lat_deg"], p["lon_deg"], p["alt_m"], p["delay_us"] * 1e-6
 
 
 def jamming_term(board: FaultBoard, t_s: float, target: str | None = None) -> float:

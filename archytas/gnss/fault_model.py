@@ -29,7 +29,7 @@ import numpy as np
 
 from archytas.faults import gnss_effects as G
 from archytas.faults.board import FaultBoard
-from archytas.frames import ecef_to_enu_matrix, euler_to_dcm_body_to_ned
+from archytas.frames import ecef_to_enu_matrix, euler_to_dcm_body_to_ned, geodetic_to_ecef
 
 # the device target of each receiver role (contracts.faults.TARGETS)
 ROLE_TARGET = {"rover": "gps_receiver", "reference": "reference_station"}
@@ -51,6 +51,8 @@ class EpochFaults:
     spoof_rate_enu_mps: tuple[float, float, float]
     iono_gradient_en: tuple[float, float] = (0.0, 0.0)  # m/m added to the rover's gradient field
     jam_term: float = 0.0  # sum of (J/S) / Q of the jammers at this receiver (gnss_effects)
+    meacon_ecef_m: tuple[float, float, float] | None = None  # the meaconer's antenna
+    meacon_delay_s: float = 0.0  # its receive-to-transmit delay
 
     @property
     def spoofing(self) -> bool:
@@ -112,8 +114,13 @@ class ReceiverFaults:
             spoof_rate = G.spoofing_rate_enu_mps(b, t)
             grad = G.iono_gradient_en_m_per_m(b, t)
         jam = G.jamming_term(b, t) if b.active("jamming", t) else 0.0
+        mc = G.meaconer(b, t)
+        m_ecef, m_delay = None, 0.0
+        if mc is not None:
+            xyz = geodetic_to_ecef(math.radians(mc[0]), math.radians(mc[1]), mc[2])
+            m_ecef, m_delay = (float(xyz[0]), float(xyz[1]), float(xyz[2])), mc[3]
         return EpochFaults(t, kinds, off, G.gnss_stuck(b, t), G.sa_enabled(b, t), G.iono_scale(b, t),
-                           G.rx_clock_jump_s(b, t), spoof, spoof_rate, grad, jam)
+                           G.rx_clock_jump_s(b, t), spoof, spoof_rate, grad, jam, m_ecef, m_delay)
 
     # ------------------------------------------------------------------ per satellite
 

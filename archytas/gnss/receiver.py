@@ -239,6 +239,7 @@ class Receiver:
         self.slips_injected = 0  # the cycle_slip fault's (not in slips / slips_by_kind)
         self.jam_lock_losses = 0  # satellites lost to the jamming fault (tracking.py)
         self._jam_lost: set[int] = set()  # PRNs not tracked under it until reacquired
+        self._meaconed = False  # tracking a meaconer's rebroadcast (fault_model)
         # half cycles and slip kinds: a stream of their own, so that the seed's draws are kept
         self._trk_rng = np.random.default_rng([self.seed, rid, 4])
         self.windup = PhaseWindup() if p.windup_on else None
@@ -357,13 +358,29 @@ class Receiver:
         if fx.spoofing:  # every range from the false antenna position (and velocity); clock true
             rx = rx + r_enu.T @ np.asarray(fx.spoof_offset_enu_m)
             vrx = vrx + r_enu.T @ np.asarray(fx.spoof_rate_enu_mps)
+        meacon_m = meacon_rate = 0.0  # the meaconer's extra path and its rate (gnss_effects)
+        t_sat = t
+        if fx.meacon_ecef_m is not None:  # every range as the meaconer's antenna received it
+            pm = np.asarray(fx.meacon_ecef_m, dtype=float)
+            d = rx - pm
+            dist = float(np.linalg.norm(d))
+            meacon_m = dist + C_MPS * fx.meacon_delay_s
+            meacon_rate = float(d @ vrx) / dist if dist > 0.0 else 0.0
+            t_sat = t - meacon_m / C_MPS  # it passed the meaconer that much earlier
+            rx, vrx = pm, np.zeros(3)
+            la, lo, al = ecef_to_geodetic(pm)
+            lat_rad, lon_rad, alt_m = float(la), float(lo), float(al)
+            r_enu = ecef_to_enu_matrix(lat_rad, lon_rad)
+        if (fx.meacon_ecef_m is not None) != self._meaconed:
+            self._meaconed = not self._meaconed
+            self.tracks.clear()  # captured by (or released from) the rebroadcast: reacquired
         clk_reset = self._clock_update(t)
         b = self.clock_bias_s + fx.rx_clock_jump_s  # an unannounced jump: clkReset not set
         bdot = self.clock.drift
         es_all = self.constellation.truth_set(t)
         prn_all = es_all.prn
         rac = self.common.eph_rac_m(prn_all, t)
-        st = sat_states_for_receiver(es_all, t, rx, pos_offset_rac_m=rac)
+        st = sat_states_for_receiver(es_all, t_sat, rx, pos_offset_rac_m=rac)
         u_enu = st.los_ecef @ r_enu.T
         el, az = elevation_azimuth(u_enu)
         vis = np.nonzero(el >= self.mask_rad)[0]
@@ -446,7 +463,7 @@ class Receiver:
         else:
             mp = np.zeros(n)
         clock_m = C_MPS * b
-        common_part = rng_m + clock_m - satclk_m + tropo + sa
+        common_part = rng_m + clock_m - satclk_m + tropo + sa + meacon_m
         pr = common_part + iono + mp + noise
         phase_m = common_part - iono + p.mp_carrier_frac * mp \
             + sig_cp * self.rng.standard_normal(n)
@@ -462,7 +479,8 @@ class Receiver:
                 k_ok = k_iono > p.iono_min_factor
                 slow_rate = slow_rate - np.where(
                     k_ok, iono_nom * self.common.iono_factor_rate(prn, t), 0.0) * fx.iono_scale
-        dop_hz = -(rho_dot + C_MPS * (bdot - sat_drift) + sa_dot + slow_rate) / L1_WAVELENGTH_M \
+        dop_hz = -(rho_dot + C_MPS * (bdot - sat_drift) + sa_dot + slow_rate + meacon_rate) \
+            / L1_WAVELENGTH_M \
             + p.doppler_sigma_hz * self.rng.standard_normal(n)
         fault_m = None
         if self.faults is not None and n:
