@@ -49,7 +49,7 @@ from nav_computer.carrier import ReceiverSlips
 from nav_computer.dgps import DgpsCorrector, broadcast_atmosphere
 from nav_computer.drivers.can_imu import CanImuDriver
 from nav_computer.drivers.rtcm import RtcmDriver
-from nav_computer.drivers.ubx import UbxDriver
+from nav_computer.drivers.ubx import UbxDriver, week_off
 from nav_computer.estimators import EstimatorConfig, HatchBank, make_estimator
 from nav_computer.estimators.checks import StuckDetector, chi2_threshold
 from nav_computer.estimators.checks.imu import ImuChecks
@@ -181,6 +181,7 @@ class NavComputer:
         self.faults = FaultCommandBridge(fault_sink, self.log)
         self.fault_commands = self.faults.counts
         self._stuck_det = StuckDetector()  # frozen GNSS data (checks.StuckDetector)
+        self._rawx_week_off = 0  # weeks the last RXM-RAWX's own week was off (drivers.ubx)
 
     @property
     def mode(self) -> str:
@@ -355,6 +356,14 @@ class NavComputer:
             self.fusion["rover_epochs_before_imu"] += 1
             return
         prop.predict_to(t_s)
+        off = week_off(rawx, t_s)
+        if off != self._rawx_week_off:  # the receiver's week not believed (drivers.ubx)
+            self._rawx_week_off = off
+            if off:
+                self.log.emit(t_s, "gnss_week:on", f"GNSS week {off:+d} wk off: not believed",
+                              SEVERITY_WARNING)
+            else:
+                self.log.emit(t_s, "gnss_week:off", "GNSS week consistent again", SEVERITY_NOTICE)
         if self.mav is not None and rawx.leap_s:
             self.mav.leap_s = int(rawx.leap_s)
         # frozen data (every pseudorange bit-identical while the tag advances): not fused,

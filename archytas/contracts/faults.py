@@ -318,6 +318,14 @@ CATALOGUE: dict[str, KindSpec] = {k.kind: k for k in (
              "meaconer -> antenna and the delay (its solution: the meaconer's position, its "
              "clock late); lock lost at the start and at the end",
              "GNSS emulator: ranging geometry"),
+    KindSpec("week_rollover", "gnss", ("gps_receiver",),
+             (_i("weeks", 1024, "weeks SUBTRACTED from the GPS week the receiver reports (1024: "
+                 "it resolved the broadcast 10-bit week in the previous era, as receivers did at "
+                 "the rollover of 6 April 2019)", -8192, 8192),),
+             "the receiver's week resolution wrong: RXM-RAWX and NAV-TIMEGPS week and the "
+             "NAV-PVT date off by that many weeks; time of week, measurements and the broadcast "
+             "subframes (10-bit week) as before",
+             "GNSS emulator: the rover's UBX encoder"),
     KindSpec("rx_clock_jump", "gnss", GNSS_DEVICES,
              (_f("jump_s", 1e-3, "receiver clock bias step, s (u-blox resets by whole ms)",
                  -1.0, 1.0),),

@@ -37,6 +37,8 @@ Sign conventions (docs/faults.md repeats them):
   receiver ranges every satellite from the meaconer's antenna (its sky, its atmosphere, the
   satellites at the earlier transmit time) and ADDS |meaconer - antenna| + c delay to code and
   carrier alike (Doppler: the rate of that path); its own clock and noise stay.
+- ``week_error``: whole weeks SUBTRACTED from the week the receiver reports (sum over the active
+  faults); the rover's encoder applies it to RXM-RAWX week, NAV-TIMEGPS week and the NAV-PVT date.
 - ``jamming_term``: the sum over active jammers of (J/S) / Q, linear (J/S = js_db + ramp_db_per_s
   x elapsed): the receiver's effective C/N0 is 1 / (1 / (C/N0) + term / Rc), Rc = 1.023e6 chip/s.
 - ``cycle_slips``: half cycles ADDED to one satellite's carrier-phase ambiguity (+ = the phase
@@ -181,6 +183,10 @@ def meaconer(board: FaultBoard, t_s: float,
         return None
     p = faults[-1].params  # the strongest (newest) rebroadcast captures the receiver
     return p["lat_deg"], p["lon_deg"], p["alt_m"], p["delay_us"] * 1e-6
+
+
+def week_error(board: FaultBoard, t_s: float, target: str | None = None) -> int:
+    return int(sum(f.params["weeks"] for f in _act(board, "week_rollover", t_s, target)))
 
 
 def jamming_term(board: FaultBoard, t_s: float, target: str | None = None) -> float:

@@ -53,6 +53,7 @@ class EpochFaults:
     jam_term: float = 0.0  # sum of (J/S) / Q of the jammers at this receiver (gnss_effects)
     meacon_ecef_m: tuple[float, float, float] | None = None  # the meaconer's antenna
     meacon_delay_s: float = 0.0  # its receive-to-transmit delay
+    week_error: int = 0  # weeks subtracted from the reported week (the encoder applies it)
 
     @property
     def spoofing(self) -> bool:
@@ -120,7 +121,8 @@ class ReceiverFaults:
             xyz = geodetic_to_ecef(math.radians(mc[0]), math.radians(mc[1]), mc[2])
             m_ecef, m_delay = (float(xyz[0]), float(xyz[1]), float(xyz[2])), mc[3]
         return EpochFaults(t, kinds, off, G.gnss_stuck(b, t), G.sa_enabled(b, t), G.iono_scale(b, t),
-                           G.rx_clock_jump_s(b, t), spoof, spoof_rate, grad, jam, m_ecef, m_delay)
+                           G.rx_clock_jump_s(b, t), spoof, spoof_rate, grad, jam, m_ecef, m_delay,
+                           G.week_error(b, t) if self.role == "rover" else 0)
 
     # ------------------------------------------------------------------ per satellite
 

@@ -181,6 +181,7 @@ class ReceiverEpoch:
     sa_on: bool = False  # SA applied this epoch (profile or sa_toggle fault)
     fault_kinds: tuple[str, ...] = ()  # kinds of the faults active at this epoch
     stuck: bool = False  # measurements repeated from the stuck fault's first epoch
+    week_error: int = 0  # weeks the receiver's reported week is off (week_rollover fault)
 
 
 @dataclass
@@ -578,7 +579,7 @@ class Receiver:
         rcv_t = t + b
         week = int(rcv_t // 604_800.0)
         ep = ReceiverEpoch(t, week, rcv_t - week * 604_800.0, clk_reset, tuple(meas), truth,
-                           fix, d, n, bool(sa_on), fx.kinds)
+                           fix, d, n, bool(sa_on), fx.kinds, week_error=fx.week_error)
         if not fx.stuck:
             self._stuck = None
             return ep
@@ -587,7 +588,8 @@ class Receiver:
             return replace(ep, stuck=True)
         s = self._stuck  # frozen measurements and fix, time tags advancing
         return replace(s, t_gps_s=ep.t_gps_s, week=ep.week, rcv_tow_s=ep.rcv_tow_s,
-                       clk_reset=False, sa_on=ep.sa_on, fault_kinds=ep.fault_kinds, stuck=True)
+                       clk_reset=False, sa_on=ep.sa_on, fault_kinds=ep.fault_kinds, stuck=True,
+                       week_error=ep.week_error)
 
     _prev_t_for_slips: float | None = None
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 import sys
 from collections import Counter
+from datetime import timedelta
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -95,6 +96,13 @@ def cp_std_index(cp_sigma_cycles: float) -> int:
     return int(min(15, max(1, math.ceil(cp_sigma_cycles / 0.004))))
 
 
+def _reported_week(week: int, ep: ReceiverEpoch) -> int:
+    """The week the receiver reports: off by the week_rollover fault's weeks; below 0 (an era
+    before the first) it reports the raw 10-bit broadcast week."""
+    w = week - ep.week_error
+    return w if w >= 0 else week % 1024
+
+
 class RoverUbxEncoder:
     """ReceiverEpoch -> the UBX frames of that epoch (pure; no bus)."""
 
@@ -123,7 +131,9 @@ class RoverUbxEncoder:
         self.uere_m = self._uere_sa_m if ep.sa_on else self._uere_nosa_m
         t = ep.t_gps_s
         utc = GPSTime.from_seconds(t).to_utc()
-        leap = gps_utc_leap_s(utc)
+        leap = gps_utc_leap_s(utc)  # from the broadcast UTC parameters: right whatever the week
+        if ep.week_error:  # week_rollover: the date it reports is off by whole weeks
+            utc = utc - timedelta(weeks=ep.week_error)
         if self._last_hui is None or t - self._last_hui >= AID_HUI_PERIOD_S - 1e-6:
             self._last_hui = t
             out.append(ubx.encode_aid_hui(self._iono_utc(t, leap)))
@@ -138,7 +148,8 @@ class RoverUbxEncoder:
                             else self._cp_std),
                 do_std_idx=self._do_std)
             for m in ep.meas)
-        out.append(ubx.encode_rawx(ubx.RawxEpoch(ep.rcv_tow_s, ep.week, leap, ep.clk_reset, meas)))
+        out.append(ubx.encode_rawx(ubx.RawxEpoch(ep.rcv_tow_s, _reported_week(ep.week, ep), leap,
+                                                 ep.clk_reset, meas)))
         out.extend(self._subframes(ep, t, leap))
         itow = int(round((t % 604_800.0) * 1000.0))
         f = ep.fix
@@ -241,7 +252,8 @@ class RoverUbxEncoder:
         t_acc = (int(min(ep.dop.tdop * self.uere_m / C_MPS * 1e9, 2**32 - 1))
                  if valid and math.isfinite(ep.dop.tdop) else 2**32 - 1)
         return ubx.NavTimeGps(itow_ms=itow, ftow_ns=max(-500_000, min(ftow, 500_000)),
-                              week=int(t // 604_800.0), leap_s=leap, t_acc_ns=t_acc,
+                              week=_reported_week(int(t // 604_800.0), ep), leap_s=leap,
+                              t_acc_ns=t_acc,
                               tow_valid=valid, week_valid=valid, leap_s_valid=True)
 
     def _dop(self, ep: ReceiverEpoch, itow: int) -> ubx.NavDop:
