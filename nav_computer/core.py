@@ -293,7 +293,7 @@ class NavComputer:
         for item in self.horizon.iter_ready():
             self._release(item)
         if mav is not None and self.imu_drv.samples % 10 == 0:
-            mav.poll()
+            self.poll_mavlink(s.t_s)
         self.imu_cost_ns.append(time.perf_counter_ns() - c0)
 
     # ------------------------------------------------------------------ fusion at the horizon
@@ -429,7 +429,26 @@ class NavComputer:
         if self.mav is not None and (wire["imu_lost"] or (sparse and not wire["imu_late"])):
             self.mav.tick(gps_s - self.start_gps_s, self.predictor.output, self.status,
                           clock=True)
-            self.mav.poll()
+            self.poll_mavlink(gps_s)
+
+    def poll_mavlink(self, t_s: float | None = None) -> None:
+        """What the GCSs sent, answered; then whether one still listens (``mavlink.gcs_link``,
+        on the wall clock): STATUSTEXT when the link is lost or regained.  ``t_s``: the event's
+        stamp (GPS s; default the newest IMU sample)."""
+        mav = self.mav
+        if mav is None:
+            return
+        mav.poll()
+        change = mav.gcs.judge(time.monotonic(), self.params.nav.gcs_loss_s)
+        if change is None:
+            return
+        if t_s is None:
+            t_s = self.horizon.newest_imu_s if self.horizon.newest_imu_s is not None \
+                else self.start_gps_s
+        if change:
+            self.log.emit(t_s, "gcs_link:off", "GCS link lost: no GCS HEARTBEAT", SEVERITY_WARNING)
+        else:
+            self.log.emit(t_s, "gcs_link:on", "GCS link regained", SEVERITY_NOTICE)
 
     def _check_wires(self, t_s: float, s: ImuSample | None) -> None:
         """The wire watchdog at ``t_s`` (``watchdog.py``); STATUSTEXT on every change."""

@@ -255,10 +255,9 @@ class LiveLoop:
                     nc.set_sources_through(nc.start_gps_s + min(self._through.values()))
         elif kind is None and self.realtime_watchdog and nc.horizon.newest_imu_s is not None:
             nc.on_clock(nc.horizon.newest_imu_s + (time.monotonic() - self.last_can_wall))
-            if nc.mav is not None:
-                nc.mav.poll()
+            nc.poll_mavlink()
         elif nc.mav is not None:
-            nc.mav.poll()
+            nc.poll_mavlink()
         return None
 
     def stop(self) -> None:

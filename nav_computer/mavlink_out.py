@@ -64,6 +64,7 @@ from nav_computer.mavlink.endpoints import (
     resolve_endpoints,
 )
 from nav_computer.mavlink.fastpack import _FAST_OK, FastPacker, ned_covariance_upper
+from nav_computer.mavlink.gcs_link import GcsLink
 from nav_computer.mavlink.inbound import Inbound
 from nav_computer.mavlink.telemetry import (
     GPS_UNIX_OFFSET_S,
@@ -221,6 +222,7 @@ class MavlinkOut(TelemetryMessages):
         self._next_due_s = -math.inf  # nothing is due before this sim time (tick's fast exit)
         self.counts: dict[str, int] = {}
         self.inbound = Inbound(self)
+        self.gcs = GcsLink()  # MAV_TYPE_GCS heartbeats (mavlink.gcs_link)
         self.rx_counts = self.inbound.rx_counts
         self._fast = {"GLOBAL_POSITION_INT": FastPacker(mav2.MAVLink_global_position_int_message),
                       "ATTITUDE": FastPacker(mav2.MAVLink_attitude_message)}
@@ -482,7 +484,7 @@ class MavlinkOut(TelemetryMessages):
                 "last_handler_error": self.inbound.last_error,
                 "rates_set_hz": dict(self._custom), "home_set": self.home is not None,
                 "heights": self.heights.source, "heights_error": self.heights.error,
-                "rtcm_frames_too_long": self.rtcm_too_long}
+                "rtcm_frames_too_long": self.rtcm_too_long, **self.gcs.report()}
 
     def close(self) -> None:
         for e in self.endpoints:

@@ -52,6 +52,9 @@ class NavParams:
     # every good RTCM 3 frame of the reference station forwarded on MAVLink as GPS_RTCM_DATA,
     # for an autopilot that injects corrections into its own receiver (PX4, ArduPilot)
     rtcm_to_mavlink: bool = False
+    # a ground station heard once and then silent this long (wall s: a GCS is a real link, even
+    # in fast mode) -> "GCS link lost" (PX4's COM_DL_LOSS_T, default 10 s)
+    gcs_loss_s: float = 10.0
 
 
 NAV_IDS: dict[str, str] = {
@@ -65,6 +68,7 @@ NAV_IDS: dict[str, str] = {
     "dgps_sigma_m": "NAV_DGPS_SIG_M",
     "failure_inject_enabled": "SYS_FAILURE_EN",
     "rtcm_to_mavlink": "NAV_RTCM_FWD",
+    "gcs_loss_s": "COM_DL_LOSS_T",
 }
 @dataclass(frozen=True)
 class ParamRange:
@@ -93,6 +97,8 @@ NAV_RANGES: dict[str, ParamRange] = {
     "dgps_sigma_m": ParamRange(0.0, 1000.0, "an added 1-sigma, >= 0"),
     "failure_inject_enabled": ParamRange(0.0, 1.0, "boolean (SYS_FAILURE_EN)"),
     "rtcm_to_mavlink": ParamRange(0.0, 1.0, "boolean"),
+    "gcs_loss_s": ParamRange(1.0, 300.0, "below 1 s a GCS's 1 Hz HEARTBEAT is lost between two; "
+                             "above 5 min a lost link goes unnoticed"),
 }
 
 # per EstimatorConfig scalar field.  Sigmas, noise densities and windows that a computation

@@ -25,6 +25,7 @@ No datagram can stop navigation: each handler runs guarded; an exception is coun
 from __future__ import annotations
 
 import logging
+import time
 from collections import Counter
 from typing import TYPE_CHECKING, Any
 
@@ -111,7 +112,10 @@ class Inbound:
         if not out.auth.check(m).accept:
             self._refuse(m, name)
             return []
-        if name in ("COMMAND_LONG", "COMMAND_INT"):
+        if name == "HEARTBEAT":
+            if m.type == mav2.MAV_TYPE_GCS:
+                out.gcs.heard(time.monotonic())
+        elif name in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(m)
         elif name == "PARAM_REQUEST_LIST":
             for pid in out.params.ids():
