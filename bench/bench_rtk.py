@@ -111,10 +111,13 @@ def main(argv: list[str] | None = None) -> int:
         rtk = extra["rtk"]
         first = rtk["first_fix_sim_s"]
         carrier = rtk["first_carrier_sim_s"]
+        ps_30, ps_reached = _success_rate_figures(rtk.get("success_rate_sim_t", []), carrier)
         rows.append({
             "run": run.name, **ev,
             "time_to_first_fix_s": None if first is None or carrier is None else first - carrier,
             "fix_rate_after_first_fix": rtk["fix_rate_after_first_fix"],
+            "success_rate_at_30s": ps_30,
+            "success_rate_0999_after_s": ps_reached,
             "wrong_fix_resets": rtk["stats"].get("wrong_fix_resets", 0),
             "slips_detected": rtk["stats"].get("slips_detected", 0)
             + rtk["stats"].get("slips_detected_ref", 0),
@@ -126,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     summary = {
         "runs": len(rows),
         "ttff_median_s": _median([r["time_to_first_fix_s"] for r in rows]),
+        "success_rate_at_30s_median": _median([r["success_rate_at_30s"] for r in rows]),
+        "success_rate_0999_after_s_median": _median([r["success_rate_0999_after_s"]
+                                                     for r in rows]),
         "fixed_runs": sum(1 for r in rows if r["time_to_first_fix_s"] is not None),
         "fix_rate_after_first_fix_median": _median([r["fix_rate_after_first_fix"] for r in rows]),
         "fixed_h95_median_m": _median([r.get("fixed_h95_m") for r in rows]),
@@ -144,6 +150,23 @@ def main(argv: list[str] | None = None) -> int:
     (a.out / "rtk.md").write_text(_markdown(summary, rows, a.runs_dir))
     print((a.out / "rtk.md").read_text())
     return 0
+
+
+# P_s the issue's target asks for at 30 s: the success-rate gate of the estimator
+# (EstimatorConfig.rtk_min_success_rate, 0.999)
+_PS_AT_S = 30.0
+_PS_GATE = 0.999
+
+
+def _success_rate_figures(hist, carrier_s):
+    """(the float's bootstrapped success rate 30 s after the first carrier, the time after the
+    first carrier at which it first reaches 0.999) from the estimator's ``success_rate_sim_t``;
+    None where there is no such epoch."""
+    if carrier_s is None or not hist:
+        return None, None
+    at = [ps for t, ps in hist if t >= carrier_s + _PS_AT_S]
+    reached = [t - carrier_s for t, ps in hist if ps >= _PS_GATE]
+    return (at[0] if at else None), (reached[0] if reached else None)
 
 
 def _median(xs):
@@ -165,13 +188,16 @@ def _markdown(s: dict, rows: list[dict], runs_dir: Path) -> str:
         "Speeds are simulated seconds per CPU second of the replay (the machine is shared: "
         "wall time is not ours).",
         "",
-        "| run | TTFF [s] | fix rate after first fix | fixed H95 / V95 [m] | H95 / V95 [m] | "
+        "| run | TTFF [s] | P_s at 30 s / P_s >= 0.999 after [s] | fix rate after first fix | "
+        "fixed H95 / V95 [m] | H95 / V95 [m] | "
         "wrong-fix longest [s] | NEES mean (fixed) | replay x (CPU) ekf / rtk |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lines.append(
             f"| {r['run']} | {_f(r['time_to_first_fix_s'], '{:.0f}')} | "
+            f"{_f(r.get('success_rate_at_30s'), '{:.2f}')} / "
+            f"{_f(r.get('success_rate_0999_after_s'), '{:.0f}')} | "
             f"{_f(r['fix_rate_after_first_fix'], '{:.2f}')} | "
             f"{_f(r.get('fixed_h95_m'))} / {_f(r.get('fixed_v95_m'))} | "
             f"{_f(r['h95_m'], '{:.2f}')} / {_f(r['v95_m'], '{:.2f}')} | "
@@ -186,6 +212,11 @@ def _markdown(s: dict, rows: list[dict], runs_dir: Path) -> str:
         f"{_f(s['fix_rate_after_first_fix_median'], '{:.2f}')}; while fixed, median H95 "
         f"{_f(s['fixed_h95_median_m'])} m / V95 {_f(s['fixed_v95_median_m'])} m; longest wrong "
         f"fix {s['wrong_fix_longest_s']:.2f} s.",
+        "P_s: the bootstrapped success rate of the float ambiguities (Teunissen 1998), the "
+        "estimator's own figure (no truth), median "
+        f"{_f(s['success_rate_at_30s_median'], '{:.2f}')} 30 s after the first carrier; it "
+        f"reaches 0.999 after {_f(s['success_rate_0999_after_s_median'], '{:.0f}')} s (median): "
+        "no fix at the 0.999 gate can come earlier.",
         f"RTK epoch (fuse_gnss, CPU time) p50 {_f(c.get('p50'), '{:.2f}')} ms, p99 "
         f"{_f(c.get('p99'), '{:.2f}')} ms; replay speed (simulated s per CPU s, median) ekf "
         f"{_f(s['replay_x_cpu_median']['ekf'], '{:.0f}')}x, rtk "

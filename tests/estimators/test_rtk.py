@@ -46,6 +46,14 @@ def test_clean_carriers_fix_and_give_centimetres():
     # AND the report carries the fix state over time
     rep = est.report_extra(1.4e9)["rtk"]
     assert rep["epochs"]["fixed"] >= 70 and rep["fix_rate_after_first_fix"] >= 0.95
+    # AND it carries the float's bootstrapped success rate of every resolved epoch: a
+    # probability, at or above the 0.999 gate (EstimatorConfig.rtk_min_success_rate) at every
+    # fixed epoch (the gate of ambiguity.resolve; exact comparison, the same floats)
+    ps = dict((round(t, 3), p) for t, p in rep["success_rate_sim_t"])
+    state = {h[0]: h[1] for h in rep["history_sim_t_state_nfixed_ratio"]}
+    assert len(ps) >= 70 and all(0.0 <= p <= 1.0 for p in ps.values())
+    fixed_t = [t for t, s in state.items() if s == "fixed"]
+    assert fixed_t and all(ps[t] >= 0.999 for t in fixed_t)
 
 
 def test_unflagged_slip_is_caught_by_the_carrier_innovation():

@@ -69,6 +69,10 @@ class RtkEstimator(EkfEstimator):
         self.fix_state = "none"  # "none" | "float" | "fixed"
         self.stats: Counter[str] = Counter()
         self.history: list[tuple[float, str, int, float]] = []  # t, state, n fixed, ratio
+        # t, bootstrapped success rate of the full float set (ambiguity.resolve's
+        # FixResult.success_rate of a refused fix, of the fixed set of a fix): the float's own
+        # statement of how fixable it is, so a report can show why a fix is (not) yet possible
+        self.success_history: list[tuple[float, float]] = []
         self._first_fix_s: float | None = None
         self._first_carrier_s: float | None = None
 
@@ -267,6 +271,7 @@ class RtkEstimator(EkfEstimator):
         fix = resolve(a_float, 0.5 * (q + q.T), ratio_threshold=cfg.rtk_ratio_threshold,
                       min_success_rate=cfg.rtk_min_success_rate, min_fixed=cfg.rtk_min_fixed,
                       partial=True, order=order)
+        self.success_history.append((t, fix.success_rate))
         if not fix.fixed:
             self.stats[f"float:{_reason_kind(fix.reason)}"] += 1
             self._fix_streak = 0
@@ -374,6 +379,8 @@ class RtkEstimator(EkfEstimator):
                 "history_sim_t_state_nfixed_ratio": [
                     [round(h[0] - start_gps_s, 3), h[1], h[2], round(h[3], 2)]
                     for h in self.history],
+                "success_rate_sim_t": [[round(t - start_gps_s, 3), round(ps, 6)]
+                                       for t, ps in self.success_history],
             }
         }
 
