@@ -180,6 +180,9 @@ def main(argv: list[str] | None = None) -> int:
     work = a.out / "accuracy-runs"
     plan = [("approach", 7, "modern"), ("half-doublet", 1994, "thesis-1994")]
     res = {}
+    if a.only and (a.out / "accuracy.json").exists():  # the other scenario's figures are kept
+        res = {k: v for k, v in json.loads((a.out / "accuracy.json").read_text()).items()
+               if not k.startswith(f"{a.only}/")}
     for scen, seed, prof in plan:
         if a.only and scen != a.only:
             continue
