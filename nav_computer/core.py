@@ -182,6 +182,7 @@ class NavComputer:
         self.fault_commands = self.faults.counts
         self._stuck_det = StuckDetector()  # frozen GNSS data (checks.StuckDetector)
         self._rawx_week_off = 0  # weeks the last RXM-RAWX's own week was off (drivers.ubx)
+        self._leap_s: int | None = None  # GPS - UTC of the last RXM-RAWX
 
     @property
     def mode(self) -> str:
@@ -364,8 +365,13 @@ class NavComputer:
                               SEVERITY_WARNING)
             else:
                 self.log.emit(t_s, "gnss_week:off", "GNSS week consistent again", SEVERITY_NOTICE)
-        if self.mav is not None and rawx.leap_s:
-            self.mav.leap_s = int(rawx.leap_s)
+        if rawx.leap_s:  # GPS - UTC for MAVLink's UTC stamps; a change is a leap second
+            if self._leap_s is not None and rawx.leap_s != self._leap_s:
+                self.log.emit(t_s, "gnss_leap", f"GPS-UTC now {rawx.leap_s} s (was {self._leap_s})",
+                              SEVERITY_NOTICE)
+            self._leap_s = int(rawx.leap_s)
+            if self.mav is not None:
+                self.mav.leap_s = self._leap_s
         # frozen data (every pseudorange bit-identical while the tag advances): not fused,
         # flagged, the mode coasts (checks.StuckDetector)
         det = self._stuck_det

@@ -326,6 +326,13 @@ CATALOGUE: dict[str, KindSpec] = {k.kind: k for k in (
              "NAV-PVT date off by that many weeks; time of week, measurements and the broadcast "
              "subframes (10-bit week) as before",
              "GNSS emulator: the rover's UBX encoder"),
+    KindSpec("leap_second", "gnss", ("gps_receiver",),
+             (_i("step_s", 1, "seconds ADDED to GPS - UTC (+1: a leap second inserted, -1: one "
+                 "deleted)", -2, 2),),
+             "a UTC leap second at the fault's start: the rover's GPS - UTC (RXM-RAWX and "
+             "NAV-TIMEGPS leapS, AID-HUI and subframe 4 page 18 UTC parameters) steps and its "
+             "NAV-PVT UTC time with it; GPS time, measurements and fix unchanged",
+             "GNSS emulator: the rover's UBX encoder"),
     KindSpec("rx_clock_jump", "gnss", GNSS_DEVICES,
              (_f("jump_s", 1e-3, "receiver clock bias step, s (u-blox resets by whole ms)",
                  -1.0, 1.0),),

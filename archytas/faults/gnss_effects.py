@@ -39,6 +39,8 @@ Sign conventions (docs/faults.md repeats them):
   carrier alike (Doppler: the rate of that path); its own clock and noise stay.
 - ``week_error``: whole weeks SUBTRACTED from the week the receiver reports (sum over the active
   faults); the rover's encoder applies it to RXM-RAWX week, NAV-TIMEGPS week and the NAV-PVT date.
+- ``leap_step_s``: seconds ADDED to the GPS - UTC offset the rover reports (sum over the active
+  faults); its UTC time (NAV-PVT) steps back by as much.
 - ``jamming_term``: the sum over active jammers of (J/S) / Q, linear (J/S = js_db + ramp_db_per_s
   x elapsed): the receiver's effective C/N0 is 1 / (1 / (C/N0) + term / Rc), Rc = 1.023e6 chip/s.
 - ``cycle_slips``: half cycles ADDED to one satellite's carrier-phase ambiguity (+ = the phase
@@ -187,6 +189,10 @@ def meaconer(board: FaultBoard, t_s: float,
 
 def week_error(board: FaultBoard, t_s: float, target: str | None = None) -> int:
     return int(sum(f.params["weeks"] for f in _act(board, "week_rollover", t_s, target)))
+
+
+def leap_step_s(board: FaultBoard, t_s: float, target: str | None = None) -> int:
+    return int(sum(f.params["step_s"] for f in _act(board, "leap_second", t_s, target)))
 
 
 def jamming_term(board: FaultBoard, t_s: float, target: str | None = None) -> float:

@@ -54,6 +54,7 @@ class EpochFaults:
     meacon_ecef_m: tuple[float, float, float] | None = None  # the meaconer's antenna
     meacon_delay_s: float = 0.0  # its receive-to-transmit delay
     week_error: int = 0  # weeks subtracted from the reported week (the encoder applies it)
+    leap_step_s: int = 0  # seconds added to the reported GPS - UTC (the encoder applies it)
 
     @property
     def spoofing(self) -> bool:
@@ -122,7 +123,8 @@ class ReceiverFaults:
             m_ecef, m_delay = (float(xyz[0]), float(xyz[1]), float(xyz[2])), mc[3]
         return EpochFaults(t, kinds, off, G.gnss_stuck(b, t), G.sa_enabled(b, t), G.iono_scale(b, t),
                            G.rx_clock_jump_s(b, t), spoof, spoof_rate, grad, jam, m_ecef, m_delay,
-                           G.week_error(b, t) if self.role == "rover" else 0)
+                           G.week_error(b, t) if self.role == "rover" else 0,
+                           G.leap_step_s(b, t) if self.role == "rover" else 0)
 
     # ------------------------------------------------------------------ per satellite
 

@@ -182,6 +182,7 @@ class ReceiverEpoch:
     fault_kinds: tuple[str, ...] = ()  # kinds of the faults active at this epoch
     stuck: bool = False  # measurements repeated from the stuck fault's first epoch
     week_error: int = 0  # weeks the receiver's reported week is off (week_rollover fault)
+    leap_step_s: int = 0  # seconds added to its GPS - UTC (leap_second fault)
 
 
 @dataclass
@@ -579,7 +580,8 @@ class Receiver:
         rcv_t = t + b
         week = int(rcv_t // 604_800.0)
         ep = ReceiverEpoch(t, week, rcv_t - week * 604_800.0, clk_reset, tuple(meas), truth,
-                           fix, d, n, bool(sa_on), fx.kinds, week_error=fx.week_error)
+                           fix, d, n, bool(sa_on), fx.kinds, week_error=fx.week_error,
+                           leap_step_s=fx.leap_step_s)
         if not fx.stuck:
             self._stuck = None
             return ep
@@ -589,7 +591,7 @@ class Receiver:
         s = self._stuck  # frozen measurements and fix, time tags advancing
         return replace(s, t_gps_s=ep.t_gps_s, week=ep.week, rcv_tow_s=ep.rcv_tow_s,
                        clk_reset=False, sa_on=ep.sa_on, fault_kinds=ep.fault_kinds, stuck=True,
-                       week_error=ep.week_error)
+                       week_error=ep.week_error, leap_step_s=ep.leap_step_s)
 
     _prev_t_for_slips: float | None = None
 

@@ -132,6 +132,9 @@ class RoverUbxEncoder:
         t = ep.t_gps_s
         utc = GPSTime.from_seconds(t).to_utc()
         leap = gps_utc_leap_s(utc)  # from the broadcast UTC parameters: right whatever the week
+        if ep.leap_step_s:  # leap_second: GPS - UTC steps, UTC with it
+            leap += ep.leap_step_s
+            utc = utc - timedelta(seconds=ep.leap_step_s)
         if ep.week_error:  # week_rollover: the date it reports is off by whole weeks
             utc = utc - timedelta(weeks=ep.week_error)
         if self._last_hui is None or t - self._last_hui >= AID_HUI_PERIOD_S - 1e-6:
