@@ -198,11 +198,12 @@ class DopplerFix:
 
 
 def doppler_fix(sats: EpochSats, rx_enu_m: np.ndarray, sigma_mps: float,
-                p_false_alarm: float) -> DopplerFix | None:
+                p_false_alarm: float, stats: list | None = None) -> DopplerFix | None:
     """The receiver velocity from the range rates (``doppler_velocity``'s model, drift a
     nuisance), with one-step residual FDE (a satellite clock ramp moves one range rate): the
     weighted residual sum above chi-square(n - 4, 1 - P_fa) -> the largest normalised residual
-    (w-test) left out once (n >= 6); still failing -> None (not used).  n >= 5."""
+    (w-test) left out once (n >= 6); still failing -> None (not used).  n >= 5.  ``stats``, when
+    given, receives (weighted residual sum, degrees of freedom) of every solve, in order."""
     from nav_computer.estimators.checks import chi2_threshold
 
     sys_ = _range_rate_system(sats, rx_enu_m)
@@ -218,6 +219,8 @@ def doppler_fix(sats: EpochSats, rx_enu_m: np.ndarray, sigma_mps: float,
             return None
         x, ninv, res, wssr = sol
         n = len(idx)
+        if stats is not None:  # (weighted residual sum, its degrees of freedom) of each solve
+            stats.append((float(wssr), n - 4))
         if wssr <= chi2_threshold(n - 4, p_false_alarm):
             vf = max(1.0, wssr / (n - 4))
             return DopplerFix(x[:3], ninv[:3, :3] * sigma_mps**2 * vf, vf, tuple(excluded))

@@ -18,7 +18,9 @@ Epoch integrity at the prior (``assess``, used by the EKF; see ``checks`` for th
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
+from dataclasses import replace as dc_replace
 
 import numpy as np
 
@@ -50,6 +52,14 @@ from nav_computer.types import GnssEpoch
 # the Doppler fix is used only when its range rates agree to within this a-posteriori variance
 # factor (SA's dither moves each range rate differently by ~0.1-0.5 m/s: measured factors >> 3)
 DOPPLER_MAX_VARIANCE_FACTOR = 3.0
+# ... judged on the epoch's own factor and on the factor pooled over the last epochs (sum of the
+# weighted residual sums over the sum of their degrees of freedom): one epoch has 4-5 degrees of
+# freedom, so under SA (true factor ~28: 0.5 m/s of dither at 0.1 m/s modelled) one epoch in 50
+# passes the gate by chance -- and was fused as a velocity known to 0.17 m/s that was 1-2 m/s off
+# (measured: half-doublet, thesis-1994, seeds 2002/2006/2007/2011, EKF NEES 8-19).  Ten epochs
+# pool ~40: a factor >= 9 pooling under 3 has probability ~1e-4 (chi-square(40) <= 13.3).  The
+# fix's covariance is scaled by the larger of the two factors.
+DOPPLER_POOL_EPOCHS = 10
 # the largest INS error growth the INS-error judgement accepts (``GnssControl.doppler``), as an
 # acceleration error: what the covariance inflation can represent (its accelerometer-bias cap,
 # ekf.estimator.INS_INFLATE_ACCEL_MPS2 = this; a tilt capped at 0.05 rad adds g x 0.05 = 0.5).
@@ -149,6 +159,8 @@ class GnssControl:
         self.last_trend_alarm_t_s: float | None = None
         # Doppler vs INS velocity (``doppler``): the last epoch's (t, innovation, fix covariance)
         self._dv_last: tuple[float, np.ndarray, np.ndarray, bool] | None = None
+        # (weighted residual sum, dof) of the last Doppler solves (DOPPLER_POOL_EPOCHS)
+        self._dop_pool: deque[tuple[float, int]] = deque(maxlen=DOPPLER_POOL_EPOCHS)
         self.ins_errors = 0
         self.last_ins_error_t_s: float | None = None
         self.doppler_fused = 0
@@ -239,10 +251,19 @@ class GnssControl:
         The innovation is None when the fix must not be fused."""
         if not self.cfg.use_doppler:
             return DopplerCheck(None, None, False)
-        fix = doppler_fix(sats, ant_enu_m, self.cfg.doppler_sigma_mps, self.cfg.raim_p_false_alarm)
+        stats: list[tuple[float, int]] = []
+        fix = doppler_fix(sats, ant_enu_m, self.cfg.doppler_sigma_mps, self.cfg.raim_p_false_alarm,
+                          stats)
+        if stats:
+            self._dop_pool.append(stats[-1])
+        dof = sum(d for _, d in self._dop_pool)
+        pooled = sum(w for w, _ in self._dop_pool) / dof if dof > 0 else 1.0
         last = self._dv_last
-        if fix is not None and fix.variance_factor > DOPPLER_MAX_VARIANCE_FACTOR:
+        if fix is not None and max(fix.variance_factor, pooled) > DOPPLER_MAX_VARIANCE_FACTOR:
             fix = None  # range rates noisier than modelled (SA dither): not a velocity to trust
+        elif fix is not None and pooled > fix.variance_factor:
+            fix = dc_replace(fix, cov=fix.cov * (pooled / fix.variance_factor),
+                             variance_factor=pooled)
         if fix is None:
             self._dv_last = None
             return DopplerCheck(None, None, False)

@@ -5,12 +5,19 @@ an independent least-squares inversion of synthetic range rates built here from 
 the step-vs-ramp rule of GnssControl.doppler's docstring (an accelerometer bias b makes the INS
 velocity error grow by b T per epoch; a spoofer's velocity offset is a step)."""
 
+from dataclasses import replace
+
 import numpy as np
+import pytest
 
 from archytas.frames import TangentPlane
 from nav_computer.estimators.config import EstimatorConfig
 from nav_computer.estimators.geometry import EpochSats, doppler_fix
-from nav_computer.estimators.gnss_control import GnssControl
+from nav_computer.estimators.gnss_control import (
+    DOPPLER_MAX_VARIANCE_FACTOR,
+    DOPPLER_POOL_EPOCHS,
+    GnssControl,
+)
 
 
 def _sats(v_rx, drift=3.0, ramp_prn=None, ramp_mps=0.0, seed=7):
@@ -69,3 +76,39 @@ def test_a_growth_no_ins_can_make_is_not_an_ins_error():
         for k, off in enumerate(offsets):
             chk = ctl.doppler(float(k), _sats(v, seed=k), np.zeros(3), v - [off, 0, 0], p_vv)
         assert chk.ins_error is want and (chk.innovation_mps is not None) is want
+
+
+def _noisy_sats(v_rx, sigma_mps, seed):
+    s = _sats(v_rx, seed=seed)
+    rng = np.random.default_rng((seed, 99))
+    return EpochSats(s.prns, s.pos_enu_m, s.vel_enu_mps, s.pr_m, s.sigma_m,
+                     s.range_rate_mps + rng.normal(0.0, sigma_mps, 8))
+
+
+@pytest.mark.parametrize("sigma_mps, want_share", [(0.5, (0.0, 0.0)), (0.05, (0.95, 1.0))])
+def test_doppler_noisier_than_modelled_is_refused_on_the_pooled_factor(sigma_mps, want_share):
+    """GIVEN range rates with white noise of `sigma_mps` (0.5 m/s: SA's dither; 0.05 m/s: the
+    model, doppler_sigma_mps) over 200 epochs; WHEN each epoch's Doppler fix is judged; THEN
+    with SA no fix is used once the pool has filled (DOPPLER_POOL_EPOCHS), although single
+    epochs pass the per-epoch factor <= 3 by chance (chi-square(3)/3 x 100 <= 3: ~2 % of them),
+    and at the model's noise >= 95 % are used (per-epoch gate chi-square(3) at the RAIM P_fa;
+    the pooled factor ~1), each with a covariance scaled by max(epoch, pooled) factor."""
+    cfg = EstimatorConfig()
+    v = np.array([30.0, 0.0, 0.0])
+    ctl = GnssControl(replace(cfg, doppler_sigma_mps=0.05), TangentPlane(0.6, -2.1, 40.0))
+    used, chance = 0, 0
+    n = 200
+    for k in range(n):
+        sats = _noisy_sats(v, sigma_mps, seed=k)
+        single = doppler_fix(sats, np.zeros(3), 0.05, cfg.raim_p_false_alarm)
+        chk = ctl.doppler(float(k), sats, np.zeros(3), v, np.eye(3) * 0.01**2)
+        if k < DOPPLER_POOL_EPOCHS:
+            continue
+        used += chk.fix is not None
+        chance += single is not None and single.variance_factor <= DOPPLER_MAX_VARIANCE_FACTOR
+        if chk.fix is not None:
+            assert chk.fix.variance_factor >= 1.0
+    share = used / (n - DOPPLER_POOL_EPOCHS)
+    assert want_share[0] <= share <= want_share[1], share
+    if sigma_mps > 0.1:
+        assert chance >= 1  # the per-epoch gate alone lets some through (the defect fixed)
