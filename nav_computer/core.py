@@ -183,6 +183,7 @@ class NavComputer:
         self._stuck_det = StuckDetector()  # frozen GNSS data (checks.StuckDetector)
         self._rawx_week_off = 0  # weeks the last RXM-RAWX's own week was off (drivers.ubx)
         self._leap_s: int | None = None  # GPS - UTC of the last RXM-RAWX
+        self._last_rawx_s: float | None = None  # the tag of the last RXM-RAWX released
 
     @property
     def mode(self) -> str:
@@ -351,6 +352,12 @@ class NavComputer:
         return self.base_pos_fallback
 
     def _fuse_rover(self, t_s: float, rawx: RawxEpoch) -> None:
+        if self._last_rawx_s is not None and t_s <= self._last_rawx_s:
+            # an epoch again (a link's retransmission: the duplication fault) or one older than
+            # the last: a receiver's epochs only advance, and one fused twice would count twice
+            self.fusion["rover_epochs_duplicate"] += 1
+            return
+        self._last_rawx_s = t_s
         self.fusion["rover_epochs"] += 1
         prop = self.prop
         if prop.last_pred_t is None:

@@ -400,6 +400,13 @@ CATALOGUE: dict[str, KindSpec] = {k.kind: k for k in (
     KindSpec("jitter", "can", ("can_bus",),
              (_f("max_delay_s", 0.005, "uniform extra latency in [0, max], sim s", 0.0, 10.0),),
              "random latency per frame (may reorder)", "FaultyCanSender"),
+    KindSpec("duplication", "device", ("gps_receiver", "reference_station", "dgps_link", "can_bus"),
+             (_f("probability", 0.1, "per-frame probability that it arrives twice", 0.0, 1.0),),
+             "a frame delivered twice, back to back: on CAN a transmitter's retransmission after "
+             "an error only some receivers flagged (ISO 11898's inconsistent message duplicates, "
+             "Rufino et al. 1998), on Zenoh a publisher's retransmission the subscriber had "
+             "already received; the receivers must not take it twice",
+             "CAN link shim / Zenoh link shim"),
     KindSpec("reordering", "can", ("can_bus",),
              (_PROB, _i("depth", 1, "frames a held frame waits behind", 1, 64)),
              "a frame overtaken by the next depth frames", "FaultyCanSender"),

@@ -7,8 +7,9 @@
     sender.flush()                        # at the end: delayed frames still held go out
 
 Kinds (contracts.faults): on ``can_bus`` frame_loss, corruption, delayed, jitter, reordering,
-bus_off, babbling, intermittent, counter_reset; on ``imu_can`` (the device's transmission)
-off (sensor=all), slow, delayed, intermittent, counter_reset.  Pure apart from ``bus.send``:
+duplication (the frame sent again right after it), bus_off, babbling, intermittent,
+counter_reset; on ``imu_can`` (the device's transmission) off (sensor=all), slow, delayed,
+intermittent, counter_reset.  Pure apart from ``bus.send``:
 the random draws come from the given numpy Generator and are made only while a fault that needs
 them is active, so a fault-free run draws nothing and a faulted run is reproducible by seed.
 Held frames (delay, jitter, reordering) are bounded by ``max_held``, by default sized to hold
@@ -38,7 +39,8 @@ _IMU_IDS = frozenset(FRAME_IDS)
 # the kinds this shim acts on (any target); while none is active and nothing is held,
 # ``send_frames`` goes straight to the bus
 LINK_KINDS = frozenset(("bus_off", "off", "intermittent", "slow", "babbling", "frame_loss",
-                        "counter_reset", "corruption", "delayed", "jitter", "reordering"))
+                        "counter_reset", "corruption", "delayed", "jitter", "reordering",
+                        "duplication"))
 BABBLE_FRAME_BITS = 111  # classic 11-bit frame with 8 data bytes, no stuff bits (contracts.imu_can)
 MAX_IMU_RATE_HZ = 400  # the scenario's upper bound on imu.rate_hz (archytas/scenario.py)
 # CAN_MAX_HOLD_S of frames at the fastest IMU rate: 70,000 frames, ~25 MB when all are held
@@ -112,6 +114,11 @@ class FaultyCanSender:
                 self.stats["reordered"] += 1
                 return
         self._out(msg)
+        for f in b.active("duplication", t):
+            if f.target == "can_bus" and self.rng.random() < f.params["probability"]:
+                self._bus_send(msg)
+                self.stats["duplicated"] += 1
+                break
 
     def idle(self, t_s: float, active: list | None = None) -> bool:
         """True when no link fault is active at ``t_s`` and no frame is held (one board query;

@@ -13,8 +13,9 @@ Kinds applied (contracts.faults): ``off``, ``garbage`` (frame replaced by random
 length), ``slow``, ``delayed``, ``intermittent`` on the device targets; ``corrections_stale``
 (= off), ``corrections_delayed`` (= delayed), ``corrections_corrupt`` (bit flips: the UBX
 checksum / RTCM CRC-24Q then fails) and ``slow``/``delayed``/``intermittent`` on ``dgps_link``;
-``partition`` (target zenoh, ``node`` = this board's node) drops everything.  The other GNSS kinds
-are signal faults applied inside the emulator (archytas.faults.gnss_effects).
+``duplication`` (the frame published again right after it) on the device and ``dgps_link``
+targets; ``partition`` (target zenoh, ``node`` = this board's node) drops everything.  The
+other GNSS kinds are signal faults applied inside the emulator (archytas.faults.gnss_effects).
 """
 
 from __future__ import annotations
@@ -46,12 +47,14 @@ class FaultyPublisher:
         self._slow_keep = True
         self._slow_index: dict[str, int] = {}
         self._fifo_s = float("-inf")
+        self._dup_t: float | None = None  # sim s of the put under way while duplication is on
 
     def _active(self, kind: str, t: float) -> list:
         return [f for f in self.board.active(kind, t) if f.target in self.targets]
 
     def put(self, payload: bytes, t_s: float) -> None:
         self.stats["offered"] += 1
+        self._dup_t = t_s if self.board.active("duplication", t_s) else None
         self._release(t_s)
         if self.board.partitioned(t_s):
             self.stats["dropped_partition"] += 1
@@ -90,6 +93,7 @@ class FaultyPublisher:
         self._out(data)
 
     def tick(self, t_s: float) -> None:
+        self._dup_t = t_s if self.board.active("duplication", t_s) else None
         self._release(t_s)
 
     def flush(self) -> None:
@@ -103,6 +107,12 @@ class FaultyPublisher:
     def _out(self, data: bytes) -> None:
         self.publisher.put(data)
         self.stats["sent"] += 1
+        if self._dup_t is not None:
+            for f in self._active("duplication", self._dup_t):
+                if self.rng.random() < f.params["probability"]:
+                    self.publisher.put(data)
+                    self.stats["duplicated"] += 1
+                    break
 
     def _release(self, t: float) -> None:
         while self._held and self._held[0][0] <= t:

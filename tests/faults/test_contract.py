@@ -29,7 +29,7 @@ def test_catalogue_covers_issue_7():
     issue_kinds = ["off", "stuck", "garbage", "slow", "delayed", "intermittent", "sat_clock_step",
                    "sat_clock_ramp", "bad_ephemeris", "sky_mask", "sa_toggle", "iono_storm",
                    "iono_gradient", "cycle_slip", "jamming", "meaconing", "week_rollover",
-                   "leap_second",
+                   "leap_second", "duplication",
                    "multipath_burst", "rx_clock_jump", "spoofing", "corrections_stale",
                    "corrections_delayed", "corrections_corrupt", "wrong_station_position",
                    "accel_bias_step", "gyro_bias_step", "stuck_axis", "spikes", "noise_increase",
