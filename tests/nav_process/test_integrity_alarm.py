@@ -9,7 +9,6 @@ from __future__ import annotations
 import csv
 import math
 import os
-import socket
 from dataclasses import replace
 
 import numpy as np
@@ -24,12 +23,7 @@ from nav_computer.modes import SEVERITY_NOTICE, SEVERITY_WARNING
 from nav_computer.output import TangentPlane
 from nav_computer.tuning import default_params
 from tests.helpers.nav_wiresim import FakeEstimator, WireSim, feed, scenario
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.helpers.net import free_udp_port
 
 
 def test_alarm_when_dgps_is_lost_and_cleared_when_it_returns(tmp_path):
@@ -43,7 +37,7 @@ def test_alarm_when_dgps_is_lost_and_cleared_when_it_returns(tmp_path):
     pl = TangentPlane(sc.origin.lat_rad, sc.origin.lon_rad, sc.origin.alt_m)
     nc = NavComputer(sc, "fake", tmp_path, estimator=FakeEstimator(pl.origin_ecef_m, pl.r_enu_ecef),
                      nav_params=nav, est_config=est,
-                     mavlink_endpoints=[f"udpout:127.0.0.1:{_free_port()}"])
+                     mavlink_endpoints=[f"udpout:127.0.0.1:{free_udp_port()}"])
     sent = []
     send = nc.mav._send
     nc.mav._send = lambda m: (sent.append(m), send(m))[1]

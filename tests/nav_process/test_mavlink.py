@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 
 import pytest
 
@@ -18,12 +17,7 @@ from pymavlink.dialects.v20 import common as mav2
 from nav_computer.core import NavComputer
 from nav_computer.output import TangentPlane
 from tests.helpers.nav_wiresim import FakeEstimator, WireSim, feed, scenario
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.helpers.net import free_udp_port
 
 
 def _drain(conn, timeout=0.5) -> list:
@@ -38,7 +32,7 @@ def _drain(conn, timeout=0.5) -> list:
 
 @pytest.fixture()
 def link(tmp_path):
-    port = _free_port()
+    port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
     sc = scenario()
     sim = WireSim(sc)

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 
 import numpy as np
 
@@ -25,6 +24,7 @@ from nav_computer.core import NavComputer  # noqa: E402
 from nav_computer.live import LiveLoop  # noqa: E402
 from nav_computer.output import TangentPlane  # noqa: E402
 from tests.helpers.nav_wiresim import FakeEstimator, WireSim, scenario  # noqa: E402
+from tests.helpers.net import free_udp_port  # noqa: E402
 
 DURATION_S = 8.0
 DELAY_S = 0.5  # the catalogue's delayed default (tests/helpers/imu_catalogue_schedule.py)
@@ -32,12 +32,6 @@ FAULT = (3.0, 5.0)  # sim s: samples with their time in here leave DELAY_S late
 ACK_PERIOD_S = 0.02  # the IMU node's ack period (emulators/imu_can/node.py)
 WINDOW = (2.0, 7.5)  # counted: after the first fix (1 s epochs), fault and recovery inside
 POS_HZ, EST_HZ = 50.0, 5.0  # MavlinkOut's GLOBAL_POSITION_INT / ESTIMATOR_STATUS rates
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _bench_stream(sc, delay_s: float = DELAY_S):
@@ -72,7 +66,7 @@ def _run(tmp_path, events, live: bool = False) -> dict[str, list[int]]:
     ack an ``on_clock``), or through a lockstep ``LiveLoop`` (``live``: queued in chunks of 0.1 s
     of bench time, so frames are pending when an ack is taken, then processed)."""
     sc = scenario()
-    port = _free_port()
+    port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
     pl = TangentPlane(sc.origin.lat_rad, sc.origin.lon_rad, sc.origin.alt_m)
     nc = NavComputer(sc, "fake", tmp_path, estimator=FakeEstimator(pl.origin_ecef_m, pl.r_enu_ecef),

@@ -8,7 +8,6 @@ timeouts: no CAN > 0.2 s, no rover epoch > 1.5 intervals)."""
 from __future__ import annotations
 
 import os
-import socket
 import time
 
 import pytest
@@ -24,12 +23,7 @@ from nav_computer.mavlink_out import NavStatus, estimator_flags  # noqa: E402
 from nav_computer.output import NAV_COLUMNS, NavOutputFiles, TangentPlane  # noqa: E402
 from nav_computer.watchdog import GNSS_LOST_EPOCHS  # noqa: E402
 from tests.helpers.nav_wiresim import FakeEstimator, WireSim, feed, scenario  # noqa: E402
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.helpers.net import free_udp_port  # noqa: E402
 
 
 def _nc(tmp_path, port, key=None, sink=None):
@@ -58,7 +52,7 @@ def _exchange(nc, gcs, send, want: str, timeout_s: float = 3.0):
 
 @pytest.fixture()
 def gcs_pair(tmp_path):
-    port = _free_port()
+    port = free_udp_port()
     gcs = mavlink2_connection(f"udpin:127.0.0.1:{port}", 255, 190)
     made = []
 
@@ -140,7 +134,7 @@ def test_signing_denies_unsigned_and_wrongly_signed_commands(gcs_pair):
 
 
 def test_wire_watchdog_flags_imu_and_gnss_loss_and_clears(tmp_path):
-    sc, nc = _nc(tmp_path, _free_port())
+    sc, nc = _nc(tmp_path, free_udp_port())
     sim = WireSim(sc)
     ev = sim.wires(4.0)
     feed(nc, ev)

@@ -7,7 +7,6 @@ from __future__ import annotations
 import csv
 import math
 import os
-import socket
 
 import pytest
 
@@ -17,17 +16,12 @@ from pymavlink.dialects.v20 import common as mav2
 
 from nav_computer.core import NavComputer
 from tests.helpers.nav_wiresim import WireSim, feed, scenario
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.helpers.net import free_udp_port
 
 
 @pytest.mark.parametrize("estimator", ["ekf", "complementary"])
 def test_gate_sigma_over_mavlink_changes_gating(tmp_path, estimator):
-    port = _free_port()
+    port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
     sc = scenario()
     sim = WireSim(sc, code_noise_m=0.5, noise_seed=3)  # innovations of ~0.5 m
