@@ -410,6 +410,8 @@ class NavComputer:
         if self._clock_gps_s is not None and gps_s <= self._clock_gps_s:
             return
         self._clock_gps_s = gps_s
+        # a sample cut by an outage is not completed by the frames of one 16 samples later
+        self.imu_drv.expire(gps_s)
         self._check_wires(gps_s, None)
         newest = self.horizon.newest_imu_s
         sparse = newest is not None and gps_s - newest > 1.5 * self.imu_drv.nominal_dt_s

@@ -243,6 +243,48 @@ def test_loss_of_a_whole_counter_cycle_detected_by_time():
     assert dec.rejected["counter_jump"] == 1 and dec.lost_samples == 16 and len(got) == 24
 
 
+def test_a_sample_cut_by_an_outage_is_not_completed_16_samples_later():
+    """GIVEN sample 10 cut after three frames (IMU_TIME among them: the link went down) and the
+    link back 16 samples later (the 4-bit counter at the same value), WHEN sample 26 arrives
+    whole, THEN its IMU_TIME starts its own sample (a later time with the same counter is not a
+    duplicate) and no sample carries sample 10's time with sample 26's data.  Before the fix
+    sample 26's frames 3-6 completed sample 10: a sample at 10's time, "IMU regained" at a time
+    0.08 s older than the data (the vcan0 link-flap test, docs/socketcan.md)."""
+    dec = w.ImuCanDecoder()
+    frames = _stream(40)
+    seq = [m for ms in frames[:10] for m in ms] + frames[10][:3] + \
+        [m for ms in frames[26:] for m in ms]
+    got = _feed_all(dec, seq)
+    times = [round(s.sample_time_s - frames[0][0].timestamp, 3) for s in got]
+    assert times == [k / 200 for k in range(10)] + [k / 200 for k in range(26, 40)]
+    assert dec.rejected["incomplete"] == 3 and dec.lost_samples == 16 and _invariant(dec)
+
+
+def test_expire_drops_a_cut_sample_once_the_clock_is_past_half_a_counter_period():
+    """GIVEN sample 10 cut after three frames and the link back inside sample 26 (its IMU_TIME
+    and two more frames refused: frames 3-6 alone, which carry no time), WHEN the bench clock
+    (``expire``) passes sample 10's time by more than half a counter period (8 samples, 40 ms at
+    200 Hz: the rest of its frames would have come by then), THEN the cut sample is dropped
+    (``incomplete``) and sample 26's frames cannot complete it; the stream resumes at sample 27.
+    Without ``expire`` they do: a sample at 10's time with 26's data (reference: the same
+    stream through a decoder that is not told the time)."""
+    frames = _stream(40)
+    t10 = frames[10][0].timestamp
+    seq_before = [m for ms in frames[:10] for m in ms] + frames[10][:3]
+    seq_after = frames[26][3:] + [m for ms in frames[27:] for m in ms]
+    untold = w.ImuCanDecoder()
+    chimera = _feed_all(untold, seq_before + seq_after)
+    assert any(s.sample_time_s == t10 for s in chimera)  # the defect, without the clock
+    dec = w.ImuCanDecoder()
+    got = _feed_all(dec, seq_before)
+    assert dec.expire(t10 + 0.035, 200) == 0  # within half a counter period: kept
+    assert dec.expire(t10 + 0.045, 200) == 3
+    got += _feed_all(dec, seq_after)
+    assert [s.sample_time_s for s in got[10:]] == [ms[0].timestamp for ms in frames[27:]]
+    # 3 frames of sample 10 (expired) + 4 of sample 26 (no IMU_TIME: ended by sample 27)
+    assert dec.rejected["incomplete"] == 3 + 4 and _invariant(dec)
+
+
 def test_unknown_ids_and_bad_frames_rejected():
     dec = w.ImuCanDecoder()
     good = _stream(1)[0]

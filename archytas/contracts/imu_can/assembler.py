@@ -141,6 +141,12 @@ class ImuCanDecoder:
         if counter == gc:
             group = self._group
             if fid in group:
+                if fid == ID_TIME and _time_s(values) > _time_s(group[ID_TIME]):
+                    # the 4-bit counter came round: a sample 16 k later (the group's other frames
+                    # were lost, e.g. the link went down), never a copy; it starts its own group
+                    self.rejected["incomplete"] += len(group)
+                    self._group = {fid: values}
+                    return None
                 self.rejected["duplicate"] += 1
                 return None
             group[fid] = values
@@ -176,6 +182,27 @@ class ImuCanDecoder:
         if len(self._shadow) == FRAMES_PER_SAMPLE:
             return self._complete_shadow()
         return None
+
+    def expire(self, now_s: float, rate_hz: float) -> int:
+        """The bench clock is at ``now_s`` (GPS s): drop the sample being assembled, and a
+        candidate held aside, whose IMU_TIME is more than half a counter period
+        (``COUNTER_MODULUS // 2`` samples at ``rate_hz``) behind it.  Its other frames would have
+        come by then; a later frame with the same 4-bit counter is one of a sample 16 k later,
+        after an outage (the link down from inside one sample to inside another), and joined to
+        it made a sample with the old sample's time and the new one's data.  Counted like a
+        group a newer sample ends (``incomplete``) or by the candidate's reasons; returns the
+        number of frames dropped."""
+        max_age_s = (COUNTER_MODULUS // 2) / rate_hz
+        n = 0
+        if ID_TIME in self._group and now_s - _time_s(self._group[ID_TIME]) > max_age_s:
+            n += len(self._group)
+            self.rejected["incomplete"] += len(self._group)
+            self._group, self._group_counter = {}, None
+        sh = self._shadow.get(ID_TIME)
+        if sh is not None and now_s - _time_s(sh[0]) > max_age_s:
+            n += len(self._shadow)
+            self._flush_shadow()
+        return n
 
     def _flush_shadow(self) -> None:
         for _, reason in self._shadow.values():
@@ -286,3 +313,9 @@ class ImuCanDecoder:
 
 
 _new_object = object.__new__
+
+
+def _time_s(time_values: tuple) -> float:
+    """GPS s of a decoded IMU_TIME frame's (week, time of week), as ``_complete_group``."""
+    week, tow = time_values
+    return (int(week) * US_PER_WEEK + round(tow / TIME_LSB_S)) / 1_000_000
