@@ -13,13 +13,22 @@ estimator is fed no sample out of time.  Before the fix (``ImuCanDecoder.expire`
 IMU_TIME of the same counter starting its own sample) these outages decoded a sample with the
 cut sample's time and the later sample's data: "IMU regained" 0.4 s back in time, then "IMU late"
 (found analysing the vcan0 link-flap test, docs/socketcan.md).
+
+Through the lockstep ``LiveLoop``, with the frames stamped as the SocketCAN bus stamps them (the
+newest IMU_TIME received: the frames after the outage but before the next IMU_TIME carry the cut
+sample's time, so they are not held for an ack) and the acks up to 0.3 s late, that sample
+cleared the flag before the outage's acks were applied, and they raised it again: "IMU lost"
+twice in one outage (the unexplained double flag of the 3.25 s outage, docs/socketcan.md).
 """
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
+from archytas.bus.can_bus import SampleClock
 from nav_computer.core import NavComputer
+from nav_computer.live import LiveLoop
 from nav_computer.output import TangentPlane
 from nav_computer.watchdog import IMU_LOST_AFTER_S
 from tests.helpers.nav_wiresim import FakeEstimator, WireSim, scenario
@@ -79,3 +88,60 @@ def test_outage_inside_samples_lost_once_regained_at_the_first_whole_sample(
     assert events[1][0] == pytest.approx(first, abs=1e-6), events
     assert fed == sorted(fed) and last in fed and first in fed
     assert not [t for t in fed if last < t < first], fed  # nothing decoded inside the outage
+
+
+def test_outage_inside_samples_through_the_live_loop_flags_lost_once(tmp_path):
+    """An outage of 40 counter periods (cut after IMU_TIME and before it) through the lockstep
+    LiveLoop, the IMU's acks late by up to 0.3 s in seeded draws (the bench's Zenoh-vs-CAN
+    order), the frames stamped with the newest IMU_TIME received (``SampleClock``, as
+    ``BenchSocketcanBus`` does): one "IMU lost", one "IMU regained" at the first whole sample."""
+    sc = scenario()
+    pl = TangentPlane(sc.origin.lat_rad, sc.origin.lon_rad, sc.origin.alt_m)
+    nc = NavComputer(sc, "fake", tmp_path, estimator=FakeEstimator(pl.origin_ecef_m, pl.r_enu_ecef),
+                     mavlink_endpoints=[], mavlink_allow_unsigned=True)
+    loop = LiveLoop(nc, object(), gnss_sources=("gps_receiver", "reference_station"))
+    sim = WireSim(sc)
+    outage = 640  # 3.2 s: 40 counter periods (the long outage of the failed CI run)
+    k_down, k_up = round(DOWN_S * RATE_HZ), round(DOWN_S * RATE_HZ) + outage
+    duration = DOWN_S + outage / RATE_HZ + 0.5
+    frame_of: dict[int, int] = {}
+    clock = SampleClock()
+    stream = []
+    for t, wire, payload in sim.wires(duration):
+        rel = t - sim.t0
+        if wire == "can":
+            k = round(rel * RATE_HZ)
+            i = frame_of[k] = frame_of.get(k, -1) + 1
+            if (k_down, 1) <= (k, i) < (k_up, 1):
+                continue
+            payload.timestamp = clock.update(payload)  # the receiving bus's stamp
+        stream.append((rel, 0, wire, payload))
+    rng = np.random.default_rng(20261219)
+    prev = -1.0
+    for k in range(1, int(duration / ACK_PERIOD_S) + 1):  # in order, each up to 0.3 s late
+        prev = max(prev, k * ACK_PERIOD_S + float(rng.uniform(0.0, 0.3)))
+        stream.append((prev, 1, "ack", k * ACK_PERIOD_S))
+    stream.sort(key=lambda e: (e[0], e[1]))
+    for src in ("gps_receiver", "reference_station"):  # the GNSS horizon out of the way
+        loop.enqueue("ack", (src, 1e6))
+    chunk = 0
+    try:
+        for bench, _, wire, payload in stream:  # taken in chunks of 0.1 s of bench time
+            if int(bench / 0.1) != chunk:
+                chunk = int(bench / 0.1)
+                while loop.q.qsize():
+                    loop.step(timeout=0.0)
+            if wire == "can":
+                loop.can_enqueued += 1  # as the CAN reader thread counts it
+            loop.enqueue(wire, ("imu_can", payload) if wire == "ack" else payload)
+        while loop.q.qsize():
+            loop.step(timeout=0.0)
+        loop.flush_held()
+        events = [(round(e["gps_s"] - sim.t0, 3), e["text"]) for e in nc.events
+                  if "IMU" in e["text"]]
+    finally:
+        nc.close()
+    first = round(DOWN_S + (outage + 1) / RATE_HZ, 3)
+    assert [text for _, text in events] == ["IMU lost: no CAN samples", "IMU regained"], events
+    assert events[1][0] == pytest.approx(first, abs=1e-6), events
+    assert loop.hold["released_by_timeout"] == 0
