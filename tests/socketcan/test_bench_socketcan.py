@@ -7,9 +7,11 @@ CAN_CHANNEL=vcan0`` while ``candump -L vcan0`` records the live bus,
 THEN nothing is lost (IMU frames sent = recorder logged = nav computer received, no kernel drop in
 any node), truth, every wire and the nav output are byte-identical between the transports,
 candump's frames are can.log's frame for frame and ``cantools decode`` reads them with the DBC;
-and WHEN vcan0 goes down for about half a second of sim time mid-run, THEN the nav computer flags
-"IMU lost" within its watchdog time, keeps running (one counted receive error per socket, no
-busy loop) and says "IMU regained" once the link is back.
+and WHEN vcan0 goes down mid-run for OUTAGE_SIM_S (0.6 s) of the bench's simulated clock (taken down
+at 1 s of sim, brought up when the IMU's lockstep ack has advanced 0.6 s past the last sample that
+went through: independent of the host's speed), THEN the nav computer flags "IMU lost" once,
+within 1 s of the last sample, keeps running (one counted receive error per socket, no busy loop)
+and says "IMU regained" at the first sample after the link is back.
 
 The loopback half runs here unless ``ARCHYTAS_SOCKETCAN_REFERENCE`` names a loopback run folder of
 the same scenario, seed and duration made elsewhere (tests/socketcan/test_vcan_uml.py makes it on
@@ -30,7 +32,7 @@ from pathlib import Path
 import pytest
 
 from archytas.app.launcher import REPO_ROOT, run
-from archytas.bus.can_bus import SampleClock, open_can_bus
+from archytas.bus.can_bus import SampleClock, open_can_bus, rcvbuf_bytes_for
 from tests.helpers.vcan import CHANNEL
 
 pytestmark = [pytest.mark.socketcan, pytest.mark.integration, pytest.mark.bench]
@@ -40,15 +42,16 @@ REFERENCE_ENV = "ARCHYTAS_SOCKETCAN_REFERENCE"
 WIRES = ("truth.csv", "truth.bin", "rover.ubx", "base.rtcm3", "can.log")
 FIRST_FRAME_WAIT_S = 300.0  # the bench's start in the one-CPU guest (every node imports at once)
 CANDUMP = shutil.which("candump") or "/usr/bin/candump"
-IP = shutil.which("ip") or "/usr/sbin/ip"
+STDBUF = shutil.which("stdbuf") or "/usr/bin/stdbuf"
 IMU_LOST_AFTER_S = 0.2  # the nav computer's watchdog (nav_computer.node.IMU_LOST_AFTER_S)
 # the flag is raised on the IMU's acknowledged clock (0.02 s steps) against the clock at which the
 # last sample arrived, which may lead that sample's time by the acks already seen: slack 0.1 s
 WATCHDOG_SLACK_S = 0.1
-# the outage's wall time comes from the sim rate measured before it, but with no CAN to process the
-# bench runs faster (measured: 8.9 s down meant to be 1 s of sim lasted past a 4 s run), so the
-# link-flap run (FLAP_RUN_S) outlasts the outage several times over
+# the link-flap outage, on the bench clock (_LinkFlapper): 0.6 s of sim, three watchdog times, from
+# 1 s of sim on; its reaction (the bench time between the IMU's ack that ends the outage and the
+# IMU's first frame through) is bounded by REACTION_MAX_S: measured in docs/socketcan.md
 OUTAGE_SIM_S = 0.6
+REACTION_MAX_S = 0.5
 FLAP_RUN_S = 7.0
 # every node but the ground station (MAVLink monitor and dashboard: not compared here); in the
 # one-CPU guest each process less shortens the start, when every node imports at once
@@ -67,7 +70,8 @@ def scenario_file(tmp: Path) -> Path:
     return path
 
 
-def run_bench(scenario: Path, out: Path, interface: str, duration_s: float = DURATION_S) -> dict:
+def run_bench(scenario: Path, out: Path, interface: str, duration_s: float = DURATION_S,
+              zenoh_port: int | None = None) -> dict:
     env = {"CAN_INTERFACE": interface}
     if interface == "socketcan":
         env["CAN_CHANNEL"] = CHANNEL
@@ -77,7 +81,7 @@ def run_bench(scenario: Path, out: Path, interface: str, duration_s: float = DUR
         if interface != "socketcan":
             mp.delenv("CAN_CHANNEL", raising=False)
         return run(str(scenario), out, {"duration_s": duration_s, "seed": SEED}, progress=False,
-                   evaluate=False, nodes=NODES)
+                   evaluate=False, nodes=NODES, zenoh_port=zenoh_port)
 
 
 def bus_lines(run_dir: Path, node: str) -> list[dict]:
@@ -110,13 +114,23 @@ def runs(tmp_path_factory):
         run_bench(sc, loop_dir, "archytas_loopback")
     t_loop = time.monotonic() - t0
     dump = tmp / "candump.log"
+    # candump with the bench's receive queue (-r: the one-CPU guest may leave it behind by
+    # seconds under load; the default 212 KB holds 278 frames) and line-buffered output, so that
+    # at the end it is stopped only once it has written every frame can.log holds: SIGTERM ends
+    # candump with what its socket still queues unread (measured: the comparison failed on a
+    # host at load 11 with a fixed 0.5 s wait)
     with dump.open("w") as f:
-        cd = subprocess.Popen([CANDUMP, "-L", CHANNEL], stdout=f)
-    time.sleep(0.5)  # candump bound before the first frame
+        cd = subprocess.Popen([STDBUF, "-oL", CANDUMP, "-L", "-r", str(rcvbuf_bytes_for()),
+                               CHANNEL], stdout=f)
+    time.sleep(0.5)  # candump bound before the first frame (the bench takes > 30 s to start)
     try:
         rep = run_bench(sc, tmp / "socketcan", "socketcan")
     finally:
-        time.sleep(0.5)
+        want = len(frames_of(tmp / "socketcan" / "can.log")) if (
+            tmp / "socketcan" / "can.log").exists() else 0
+        deadline = time.monotonic() + 120.0
+        while len(frames_of(dump)) < want and time.monotonic() < deadline:
+            time.sleep(0.5)
         cd.terminate()
         cd.wait(10)
     t_sock = time.monotonic() - t0 - t_loop
@@ -172,47 +186,171 @@ def test_candump_on_the_live_bus_equals_can_log_and_cantools_reads_it(runs):
 
 
 class _LinkFlapper:
-    """Takes vcan0 down once the bench has sent ``after_sim_s`` of IMU samples, for about
-    ``OUTAGE_SIM_S`` of sim time (the wall time from the sim rate measured just before)."""
+    """Takes vcan0 down once the bench clock reaches ``after_sim_s`` and brings it up once the
+    bench clock has advanced ``OUTAGE_SIM_S`` past the last IMU sample that went through: the
+    outage is defined and measured on the simulated clock, whatever the host's speed.
 
-    def __init__(self, after_sim_s: float = 1.0) -> None:
+    The bench clock is the IMU's lockstep ack (``archytas/clock/ack/imu_can``, read over Zenoh as
+    the launcher's login: the ACL lets it hear acks): the sim time up to which the IMU has sent
+    (or, link down, tried to send) its frames.  It goes on while the link is down: the IMU's
+    sends fail at once (ENETDOWN, counted) and the nav computer acks the IMU's clock when no
+    frame is pending, so the lockstep does not wait for frames that cannot come.  If it did stop
+    (a bench stalled), the link comes up after ``STALL_WALL_S`` of wall time and ``error`` says
+    so.  The last sample before the outage is the newest IMU_TIME frame this node's own socket
+    received, read after the link went down (the kernel reports ENETDOWN once, then hands out
+    what it had queued); the first one after is the first IMU_TIME frame after the link is up."""
+
+    STALL_WALL_S = 120.0  # the bench clock not advancing while down: not a link fault any more
+
+    def __init__(self, run_dir: Path, endpoint: str, start_gps_s: float,
+                 after_sim_s: float = 1.0) -> None:
+        self.run_dir, self.endpoint, self.start_gps_s = run_dir, endpoint, start_gps_s
         self.after_sim_s = after_sim_s
-        self.down_wall_s: float | None = None
-        self.rate: float | None = None
         self.error: str | None = None
+        # measured (sim s since the scenario start; wall s): filled by the thread
+        self.ack_at_down: tuple[float, float] | None = None  # IMU ack before / after the ioctl
+        self.last_before_s: float | None = None  # newest IMU sample received before the outage
+        self.ack_at_up: tuple[float, float] | None = None
+        self.first_after_s: float | None = None  # first IMU sample received after it
+        self.down_wall_s: float | None = None
+        self.rate_before: float | None = None  # sim s per wall s, the 0.5 s of sim before
+        self.rate_down: float | None = None  # the same while the link was down
+        self._ack = -1.0
+        self._acks: list[tuple[float, float]] = []  # (wall, ack)
+        self._cv = threading.Condition()
         self._bus = open_can_bus("socketcan", CHANNEL)
+        self._session = None
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
-    def _run(self) -> None:
-        clock, first, seen = SampleClock(), None, []
-        try:
-            while True:
-                m = self._bus.recv(FIRST_FRAME_WAIT_S if first is None else 30.0)
-                if m is None:
-                    self.error = "no IMU frame for 30 s" if first else "the bench sent nothing"
-                    return
-                t = clock.update(m)
-                # drain: this thread may lag the bus; judge the newest frame, not a backlog
-                while (m := self._bus.recv(0.0)) is not None:
-                    t = clock.update(m)
-                if t is None:
-                    continue
-                first = t if first is None else first
-                seen.append((time.monotonic(), t))
-                if t - first >= self.after_sim_s:
+    def _on_ack(self, sample) -> None:
+        from archytas.contracts.clock import Ack
+
+        t = Ack.decode(sample.payload.to_bytes()).sim_time_s
+        with self._cv:
+            if t > self._ack:
+                self._ack = t
+                self._acks.append((time.monotonic(), t))
+                self._cv.notify_all()
+
+    def _wait_ack(self, sim_s: float, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while self._ack < sim_s:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cv.wait(min(left, 1.0))
+            return True
+
+    def _rate(self, w0: float, w1: float) -> float | None:
+        """Sim s per wall s of the IMU's acks between two wall times."""
+        with self._cv:
+            pts = [(w, t) for w, t in self._acks if w0 <= w <= w1]
+        if len(pts) < 2 or pts[-1][0] <= pts[0][0]:
+            return None
+        return (pts[-1][1] - pts[0][1]) / (pts[-1][0] - pts[0][0])
+
+    def _read_until_ack(self, clock: SampleClock, sim_s: float, timeout_s: float) -> bool:
+        """Read this node's socket (the newest IMU_TIME in ``clock``) until the IMU has acked
+        ``sim_s``: no backlog left to read when the link goes down."""
+        deadline = time.monotonic() + timeout_s
+        while self._ack < sim_s:
+            if time.monotonic() > deadline:
+                return False
+            m = self._bus.recv(0.05)
+            if m is not None:
+                clock.update(m)
+        return True
+
+    def _drain_after_down(self, clock: SampleClock) -> float | None:
+        """Every frame still queued on this node's socket once the link is down: the kernel
+        reports ENETDOWN at the first receive (sock_error before the queue), then hands out what
+        it had queued; the first empty receive after that ends it (no frame can arrive while
+        the link is down).  The newest IMU_TIME's sample time (GPS s)."""
+        errors0 = self._bus.link_down_events
+        empty = 0
+        while empty < 25:  # no ENETDOWN in 5 s of empty receives: take what was read
+            n = self._bus.link_down_events
+            m = self._bus.recv(0.2)
+            if m is not None:
+                clock.update(m)
+                empty = 0
+            elif self._bus.link_down_events == n:
+                if n > errors0:
                     break
-            w0, s0 = next((w, s) for w, s in seen if s >= t - 0.5)
-            self.rate = (t - s0) / max(1e-3, time.monotonic() - w0)  # sim s per wall s
-            self.down_wall_s = min(30.0, max(1.0, OUTAGE_SIM_S / max(self.rate, 1e-3)))
-            subprocess.run([IP, "link", "set", CHANNEL, "down"], check=True, timeout=10)
-            time.sleep(self.down_wall_s)
+                empty += 1
+        return clock.t_s
+
+    def _run(self) -> None:
+        from archytas.bus.acl import read_login
+        from archytas.bus.zenoh_bus import open_client
+        from archytas.contracts import keys
+        from tests.helpers.vcan import set_link
+
+        went_down = False
+        try:
+            users = self.run_dir / "zenoh" / "users.txt"  # written when the bench is made
+            deadline = time.monotonic() + FIRST_FRAME_WAIT_S
+            while not users.exists():
+                if time.monotonic() > deadline:
+                    self.error = "the bench wrote no zenoh login"
+                    return
+                time.sleep(0.1)
+            user, password = read_login(self.run_dir, "launcher")
+            self._session = open_client(self.endpoint, user=user, password=password, retries=600)
+            self._session.declare_subscriber(keys.ack_key("imu_can"), self._on_ack)
+            clock = SampleClock()
+            if not self._read_until_ack(clock, self.after_sim_s, FIRST_FRAME_WAIT_S):
+                self.error = f"the bench clock never reached {self.after_sim_s} s"
+                return
+            a0 = self._ack
+            w_down = time.monotonic()
+            set_link(CHANNEL, up=False)
+            went_down = True
+            self.ack_at_down = (a0, self._ack)
+            self.rate_before = self._rate(w_down - 5.0, w_down)
+            last = self._drain_after_down(clock)
+            if last is None:
+                self.error = "no IMU_TIME frame before the outage"
+                return
+            self.last_before_s = last - self.start_gps_s
+            if not self._wait_ack(self.last_before_s + OUTAGE_SIM_S, self.STALL_WALL_S):
+                self.error = (f"the bench clock stopped while the link was down: IMU ack "
+                              f"{self._ack:.3f} s after {self.STALL_WALL_S} s wall, wanted "
+                              f"{self.last_before_s + OUTAGE_SIM_S:.3f} s")
+            b0 = self._ack
+            w_up = time.monotonic()
+            set_link(CHANNEL, up=True)
+            went_down = False
+            self.down_wall_s = w_up - w_down
+            self.ack_at_up = (b0, self._ack)
+            self.rate_down = self._rate(w_down, w_up)
+            t0 = clock.t_s
+            deadline = time.monotonic() + 60.0
+            while time.monotonic() < deadline:
+                m = self._bus.recv(1.0)
+                if m is not None and clock.update(m) != t0:
+                    assert clock.t_s is not None
+                    self.first_after_s = clock.t_s - self.start_gps_s
+                    break
+        except Exception as exc:  # noqa: BLE001 -- reported by the fixture, never lost
+            self.error = f"flapper: {type(exc).__name__}: {exc}"
         finally:
-            subprocess.run([IP, "link", "set", CHANNEL, "up"], check=False, timeout=10)
+            if went_down:
+                set_link(CHANNEL, up=True)
 
     def close(self) -> None:
         self._thread.join(60.0)
         self._bus.shutdown()
+        if self._session is not None:
+            self._session.close()
+
+    def summary(self) -> str:
+        return (f"link down at IMU ack {self.ack_at_down}, last sample {self.last_before_s}, up "
+                f"at IMU ack {self.ack_at_up}, first sample after {self.first_after_s} (sim s); "
+                f"{self.down_wall_s} s wall; bench rate {self.rate_before} sim/wall before, "
+                f"{self.rate_down} down")
 
 
 def _gap(can_log: Path) -> tuple[float, float]:
@@ -231,30 +369,46 @@ def _gap(can_log: Path) -> tuple[float, float]:
 
 @pytest.fixture(scope="module")
 def flap_run(tmp_path_factory):
-    if shutil.which("ip") is None:
-        pytest.skip("needs iproute2's ip (and root)")
+    if os.geteuid() != 0:
+        pytest.skip("taking vcan0 down needs root (CAP_NET_ADMIN)")
+    from archytas.app.launcher import free_port
+    from archytas.scenario import load_scenario
+
     tmp = tmp_path_factory.mktemp("flap")
-    flap = _LinkFlapper()
+    sc_path = scenario_file(tmp)
+    start_gps_s = load_scenario(sc_path).time.start_gps.seconds
+    port = free_port()
+    run_dir = tmp / "flap"
+    flap = _LinkFlapper(run_dir, f"tcp/127.0.0.1:{port}", start_gps_s)
     try:
-        rep = run_bench(scenario_file(tmp), tmp / "flap", "socketcan", FLAP_RUN_S)
+        rep = run_bench(sc_path, run_dir, "socketcan", FLAP_RUN_S, zenoh_port=port)
     finally:
         flap.close()
-    assert flap.error is None and flap.down_wall_s is not None, flap.error
-    run_dir = tmp / "flap"
+    print(f"\n{flap.summary()}", file=sys.stderr)
+    assert flap.error is None, (flap.error, flap.summary())
+    assert flap.last_before_s is not None and flap.first_after_s is not None, flap.summary()
     last_s, back_s = _gap(run_dir / "can.log")
-    # the outage must show as a gap in sim time (a stalled lockstep would show none)
-    assert back_s - last_s >= 0.4, ("no outage inside the run", last_s, back_s, flap.rate,
-                                    flap.down_wall_s, rep["nodes"]["imu_can"].get("can_bus"),
-                                    rep["nodes"]["imu_can"].get("link"),
-                                    [e for e in rep["nodes"]["nav_computer"]["events"]
-                                     if "IMU" in e["text"]])
     nav = rep["nodes"]["nav_computer"]
+    imu_events = [(round(e["gps_s"] - start_gps_s, 3), e["text"]) for e in nav["events"]
+                  if "IMU" in e["text"]]
+    outage_s = back_s - last_s
+    print(f"outage {outage_s:.3f} s sim (can.log: last sample {last_s - start_gps_s:.3f} s, "
+          f"first after {back_s - start_gps_s:.3f} s) in {flap.down_wall_s:.2f} s wall; IMU "
+          f"events {imu_events}; {rep['nodes']['imu_can']['send_errors']} frames refused by the "
+          f"link", file=sys.stderr)
+    # the recorder's can.log and the flapper's own socket agree on where the outage lies: the
+    # last sample's IMU_TIME may have gone through with the rest of its frames refused (then the
+    # last complete sample is one before: tolerance one sample, 5 ms)
+    assert -1e-6 <= flap.last_before_s - (last_s - start_gps_s) <= 0.005 + 1e-6, flap.summary()
+    assert abs(flap.first_after_s - (back_s - start_gps_s)) <= 1e-6, flap.summary()
+    # the outage on the bench clock: at least OUTAGE_SIM_S (the link comes up only once the IMU
+    # has acknowledged the sim time last sample + OUTAGE_SIM_S, and it acks only what it has sent
+    # or tried to send), at most OUTAGE_SIM_S + REACTION_MAX_S (the bench time the IMU moves on
+    # between that ack and its first frame through: the ack's way to the flapper and the ioctl)
+    assert OUTAGE_SIM_S - 1e-6 <= outage_s <= OUTAGE_SIM_S + REACTION_MAX_S, (
+        outage_s, flap.summary(), imu_events)
     lost = [e for e in nav["events"] if e["text"].startswith("IMU lost")]
     regained = [e for e in nav["events"] if e["text"].startswith("IMU regained")]
-    alert_s = lost[0]["gps_s"] - last_s if lost else None
-    print(f"\nlink down {flap.down_wall_s:.1f} s wall = {back_s - last_s:.2f} s sim; IMU lost "
-          f"{alert_s} s after the last sample; {rep['nodes']['imu_can']['send_errors']} frames "
-          f"refused by the link", file=sys.stderr)
     return run_dir, rep, last_s, back_s, lost, regained
 
 
