@@ -196,6 +196,39 @@ class Recorder:
         return rep
 
 
+class _SourceAcks:
+    """The newest lockstep ack of each GNSS source that has acked in this run (READY included):
+    ``through(t)`` once every one of them has acknowledged ``t``."""
+
+    SOURCES = ("gps_receiver", "reference_station")
+
+    def __init__(self, session) -> None:
+        from archytas.contracts.clock import Ack
+
+        self._acks: dict[str, float] = {}
+        self._lock = threading.Lock()
+
+        def on_ack(sample) -> None:
+            node = keys.ack_node(str(sample.key_expr))  # identity from the key only
+            try:
+                a = Ack.decode(sample.payload.to_bytes())
+            except (ValueError, KeyError, TypeError):
+                return
+            if node in self.SOURCES and a.node == node:
+                with self._lock:
+                    self._acks[node] = max(self._acks.get(node, a.sim_time_s), a.sim_time_s)
+
+        self._subs = [session.declare_subscriber(keys.ack_key(n), on_ack) for n in self.SOURCES]
+
+    def through(self, t_s: float) -> bool:
+        with self._lock:
+            return all(v >= t_s - 1e-6 for v in self._acks.values())
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+
+
 def main(ctx: NodeContext) -> int:
     bus = open_can_bus()
     rec = Recorder(ctx, bus)
@@ -206,6 +239,7 @@ def main(ctx: NodeContext) -> int:
             session.declare_subscriber(keys.BASE_RTCM3, rec.on_rtcm)]
     client = LockstepClient(session, ctx.node) if ctx.lockstep else None
     rec.client = client
+    sources = _SourceAcks(session) if client is not None else None
     can_thread = threading.Thread(target=rec.can_loop, name="can-recorder", daemon=True)
     can_thread.start()
     done = client.done if client is not None else threading.Event()
@@ -220,8 +254,16 @@ def main(ctx: NodeContext) -> int:
             rec.stop.wait(0.05)
         if client is not None and rec.last_truth_t_s >= 0:
             client.ack(rec.last_truth_t_s, force=True)
-        # drain: the emulators' last frames may still be in flight
         t_end = time.monotonic() + DRAIN_MAX_S
+        final = client.final_time_s if client is not None else None
+        if final is not None:
+            # lockstep: a GNSS source may still be up to the window (0.5 s of sim) behind the
+            # final truth; its ack T follows every frame it published up to T (one session,
+            # reliable), so wait for each source's ack of the final time, not for a wall-time
+            # quiet alone (measured: the last rover epoch lost at host load 16-21)
+            while time.monotonic() < t_end and sources is not None and not sources.through(final):
+                time.sleep(0.05)
+        # drain: the emulators' last frames may still be in flight
         while time.monotonic() < t_end and time.monotonic() - rec.last_activity < DRAIN_QUIET_S:
             time.sleep(0.05)
     finally:
@@ -229,6 +271,8 @@ def main(ctx: NodeContext) -> int:
         can_thread.join(2.0)
         for s in subs:
             s.undeclare()
+        if sources is not None:
+            sources.close()
         if client is not None:
             client.close()
         rep = rec.close()

@@ -92,3 +92,54 @@ def test_recorder_records_every_wire(tmp_path, truth_sample):
     assert all(abs(g.timestamp - f.timestamp) <= 1e-6 for g, f in zip(got, frames, strict=False))
     rep = json.loads((tmp_path / "reports" / "recorder.json").read_text())
     assert rep["wires"]["truth"]["samples"] == 200 and rep["wires"]["can"]["frames"] == 200
+
+
+@pytest.mark.integration
+def test_recorder_waits_for_a_gnss_source_behind_the_final_truth(tmp_path, truth_sample):
+    """GIVEN a lockstep GNSS source (``gps_receiver``: it has said READY) still behind when the
+    flight clock says Done (the lockstep lets it trail the truth by the 0.5 s window), WHEN it
+    publishes its last UBX frame 1.5 s of wall time after Done (three times the recorder's
+    0.5 s quiet drain) and then acks the final time, THEN the recorder has written that frame:
+    it ends on the source's ack of the final time, not on a wall-time quiet alone.  Before, it
+    left after 0.5 s of quiet and lost the last rover epoch (the vcan0 tier at host load 16-21:
+    25 of 33 UBX frames, docs/socketcan.md)."""
+    import time
+
+    from archytas.contracts.clock import READY, Ack
+
+    ep = f"tcp/127.0.0.1:{_free()}"
+    router = zenoh.open(router_config(ep))
+    channel = f"239.74.67.{200 + os.getpid() % 50}:{_free(socket.SOCK_DGRAM)}"
+    env = dict(os.environ, ARCHYTAS_SCENARIO="half-doublet", ARCHYTAS_RUN_DIR=str(tmp_path),
+               ARCHYTAS_ZENOH=ep, ARCHYTAS_MODE="fast", CAN_INTERFACE="archytas_loopback",
+               CAN_CHANNEL=channel, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "ground_station.recorder"], env=env, cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    session = open_client(ep)
+    try:
+        gate = LockstepGate(session, ["recorder"])
+        assert gate.wait_ready(30.0) == [], "recorder never said READY"
+        ubx_pub = reliable_publisher(session, keys.ROVER_UBX)
+        ack_pub = reliable_publisher(session, keys.ack_key("gps_receiver"))
+        ack_pub.put(Ack("gps_receiver", READY).encode())
+        truth_pub = reliable_publisher(session, keys.TRUTH)
+        for k in range(20):
+            s = truth_sample(k)
+            if s.t_s >= gate.window_s:
+                gate.wait_until(s.t_s)
+            truth_pub.put(encode_truth(s))
+        final = truth_sample(19).t_s
+        session.put(keys.CLOCK_DONE, Done(final).encode())
+        time.sleep(1.5)  # the source behind: three quiet drains
+        last = UBXMessage("NAV", "NAV-PVT", GET, iTOW=1000, numSV=8).serialize()
+        ubx_pub.put(last)
+        ack_pub.put(Ack("gps_receiver", final).encode())
+        out, _ = proc.communicate(timeout=30)
+        assert proc.returncode == 0, out.decode(errors="replace")
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(10)
+        session.close()
+        router.close()
+    assert list(wirelog.iter_ubx_frames(tmp_path / "rover.ubx")) == [last]
