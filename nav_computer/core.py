@@ -410,8 +410,6 @@ class NavComputer:
         if self._clock_gps_s is not None and gps_s <= self._clock_gps_s:
             return
         self._clock_gps_s = gps_s
-        # a sample cut by an outage is not completed by the frames of one 16 samples later
-        self.imu_drv.expire(gps_s)
         self._check_wires(gps_s, None)
         newest = self.horizon.newest_imu_s
         sparse = newest is not None and gps_s - newest > 1.5 * self.imu_drv.nominal_dt_s
@@ -436,6 +434,12 @@ class NavComputer:
             imu_status_ok=s.status_ok if s is not None else None)
         if not changes:
             return
+        if any(c.wire == "imu_lost" and c.on for c in changes):
+            # a sample cut by the loss is not completed by the frames of one 16 k samples later
+            # (the same 4-bit counter): dropped here, on the bench clock's verdict (0.2 s without
+            # a sample), not on a tighter clock bound: the IMU's ack may overtake frames still
+            # in the CAN reader thread (measured: a whole sample lost at host load 18 with 40 ms)
+            self.imu_drv.drop_partial()
         for c in changes:
             self.log.emit(t_s, f"wire:{c.wire}:{'on' if c.on else 'off'}", c.text,
                           SEVERITY_WARNING if c.on else SEVERITY_NOTICE)

@@ -79,11 +79,10 @@ class CanImuDriver:
         self.last_wire = w
         return to_imu_sample(w, dt)
 
-    def expire(self, now_s: float) -> int:
-        """The bench clock at ``now_s`` (GPS s) without a sample: a partial sample older than
-        half the counter period is dropped (``ImuCanDecoder.expire``); the frames dropped."""
-        rate = self.decoder._last_rate_hz or 1.0 / self.nominal_dt_s
-        return self.decoder.expire(now_s, rate)
+    def drop_partial(self) -> int:
+        """The wire was declared lost: a partial sample is not completed by later frames
+        (``ImuCanDecoder.drop_partial``); the frames dropped."""
+        return self.decoder.drop_partial()
 
     def _on_error_frame(self, msg: can.Message) -> None:
         classes = error_frame_classes(msg) or ["unclassified"]

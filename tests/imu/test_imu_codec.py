@@ -260,28 +260,26 @@ def test_a_sample_cut_by_an_outage_is_not_completed_16_samples_later():
     assert dec.rejected["incomplete"] == 3 and dec.lost_samples == 16 and _invariant(dec)
 
 
-def test_expire_drops_a_cut_sample_once_the_clock_is_past_half_a_counter_period():
+def test_drop_partial_keeps_a_cut_sample_from_being_completed_16_samples_later():
     """GIVEN sample 10 cut after three frames and the link back inside sample 26 (its IMU_TIME
-    and two more frames refused: frames 3-6 alone, which carry no time), WHEN the bench clock
-    (``expire``) passes sample 10's time by more than half a counter period (8 samples, 40 ms at
-    200 Hz: the rest of its frames would have come by then), THEN the cut sample is dropped
-    (``incomplete``) and sample 26's frames cannot complete it; the stream resumes at sample 27.
-    Without ``expire`` they do: a sample at 10's time with 26's data (reference: the same
-    stream through a decoder that is not told the time)."""
+    and two more frames refused: frames 3-6 alone, which carry no time), WHEN the wire is
+    declared lost in between (``drop_partial``: the nav computer's "IMU lost"), THEN the cut
+    sample is dropped (``incomplete``) and sample 26's frames cannot complete it; the stream
+    resumes at sample 27.  Without it they do: a sample at 10's time with 26's data (reference:
+    the same stream through a decoder that is not told)."""
     frames = _stream(40)
     t10 = frames[10][0].timestamp
     seq_before = [m for ms in frames[:10] for m in ms] + frames[10][:3]
     seq_after = frames[26][3:] + [m for ms in frames[27:] for m in ms]
     untold = w.ImuCanDecoder()
     chimera = _feed_all(untold, seq_before + seq_after)
-    assert any(s.sample_time_s == t10 for s in chimera)  # the defect, without the clock
+    assert any(s.sample_time_s == t10 for s in chimera)  # the defect, when not told
     dec = w.ImuCanDecoder()
     got = _feed_all(dec, seq_before)
-    assert dec.expire(t10 + 0.035, 200) == 0  # within half a counter period: kept
-    assert dec.expire(t10 + 0.045, 200) == 3
+    assert dec.drop_partial() == 3
     got += _feed_all(dec, seq_after)
     assert [s.sample_time_s for s in got[10:]] == [ms[0].timestamp for ms in frames[27:]]
-    # 3 frames of sample 10 (expired) + 4 of sample 26 (no IMU_TIME: ended by sample 27)
+    # 3 frames of sample 10 (dropped) + 4 of sample 26 (no IMU_TIME: ended by sample 27)
     assert dec.rejected["incomplete"] == 3 + 4 and _invariant(dec)
 
 

@@ -9,8 +9,9 @@ short of one (the counter after the outage equal to the cut sample's, or one beh
 IMU's lockstep ack every 20 ms of sim (the nav computer's clock while CAN is silent), WHEN the
 frames reach one NavComputer, THEN its IMU events are exactly "IMU lost" within one ack period
 after its 0.2 s watchdog and "IMU regained" at the first whole sample after the outage, and the
-estimator is fed no sample out of time.  Before the fix (``ImuCanDecoder.expire`` and a later
-IMU_TIME of the same counter starting its own sample) these outages decoded a sample with the
+estimator is fed no sample out of time.  Before the fix (``ImuCanDecoder.drop_partial`` on "IMU
+lost", and a later IMU_TIME of the same counter starting its own sample) these outages decoded a
+sample with the
 cut sample's time and the later sample's data: "IMU regained" 0.4 s back in time, then "IMU late"
 (found analysing the vcan0 link-flap test, docs/socketcan.md).
 

@@ -183,24 +183,18 @@ class ImuCanDecoder:
             return self._complete_shadow()
         return None
 
-    def expire(self, now_s: float, rate_hz: float) -> int:
-        """The bench clock is at ``now_s`` (GPS s): drop the sample being assembled, and a
-        candidate held aside, whose IMU_TIME is more than half a counter period
-        (``COUNTER_MODULUS // 2`` samples at ``rate_hz``) behind it.  Its other frames would have
-        come by then; a later frame with the same 4-bit counter is one of a sample 16 k later,
-        after an outage (the link down from inside one sample to inside another), and joined to
-        it made a sample with the old sample's time and the new one's data.  Counted like a
-        group a newer sample ends (``incomplete``) or by the candidate's reasons; returns the
-        number of frames dropped."""
-        max_age_s = (COUNTER_MODULUS // 2) / rate_hz
-        n = 0
-        if ID_TIME in self._group and now_s - _time_s(self._group[ID_TIME]) > max_age_s:
-            n += len(self._group)
+    def drop_partial(self) -> int:
+        """Drop the sample being assembled and a candidate held aside (the wire was declared
+        lost: ``NavComputer`` on "IMU lost").  Their other frames would have come long before;
+        a later frame with the same 4-bit counter is one of a sample 16 k later, after an outage
+        (the link down from inside one sample to inside another), and joined to them made a
+        sample with the old sample's time and the new one's data.  Counted like a group a newer
+        sample ends (``incomplete``) or by the candidate's reasons; returns the frames dropped."""
+        n = len(self._group) + len(self._shadow)
+        if self._group:
             self.rejected["incomplete"] += len(self._group)
             self._group, self._group_counter = {}, None
-        sh = self._shadow.get(ID_TIME)
-        if sh is not None and now_s - _time_s(sh[0]) > max_age_s:
-            n += len(self._shadow)
+        if self._shadow:
             self._flush_shadow()
         return n
 
