@@ -79,6 +79,11 @@ class CanImuDriver:
         self.last_wire = w
         return to_imu_sample(w, dt)
 
+    def drop_partial(self) -> int:
+        """The wire was declared lost: a partial sample is not completed by later frames
+        (``ImuCanDecoder.drop_partial``); the frames dropped."""
+        return self.decoder.drop_partial()
+
     def _on_error_frame(self, msg: can.Message) -> None:
         classes = error_frame_classes(msg) or ["unclassified"]
         self.error_frames.update(classes)

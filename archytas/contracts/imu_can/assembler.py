@@ -141,6 +141,12 @@ class ImuCanDecoder:
         if counter == gc:
             group = self._group
             if fid in group:
+                if fid == ID_TIME and _time_s(values) > _time_s(group[ID_TIME]):
+                    # the 4-bit counter came round: a sample 16 k later (the group's other frames
+                    # were lost, e.g. the link went down), never a copy; it starts its own group
+                    self.rejected["incomplete"] += len(group)
+                    self._group = {fid: values}
+                    return None
                 self.rejected["duplicate"] += 1
                 return None
             group[fid] = values
@@ -176,6 +182,21 @@ class ImuCanDecoder:
         if len(self._shadow) == FRAMES_PER_SAMPLE:
             return self._complete_shadow()
         return None
+
+    def drop_partial(self) -> int:
+        """Drop the sample being assembled and a candidate held aside (the wire was declared
+        lost: ``NavComputer`` on "IMU lost").  Their other frames would have come long before;
+        a later frame with the same 4-bit counter is one of a sample 16 k later, after an outage
+        (the link down from inside one sample to inside another), and joined to them made a
+        sample with the old sample's time and the new one's data.  Counted like a group a newer
+        sample ends (``incomplete``) or by the candidate's reasons; returns the frames dropped."""
+        n = len(self._group) + len(self._shadow)
+        if self._group:
+            self.rejected["incomplete"] += len(self._group)
+            self._group, self._group_counter = {}, None
+        if self._shadow:
+            self._flush_shadow()
+        return n
 
     def _flush_shadow(self) -> None:
         for _, reason in self._shadow.values():
@@ -286,3 +307,9 @@ class ImuCanDecoder:
 
 
 _new_object = object.__new__
+
+
+def _time_s(time_values: tuple) -> float:
+    """GPS s of a decoded IMU_TIME frame's (week, time of week), as ``_complete_group``."""
+    week, tow = time_values
+    return (int(week) * US_PER_WEEK + round(tow / TIME_LSB_S)) / 1_000_000
