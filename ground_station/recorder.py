@@ -237,9 +237,11 @@ def main(ctx: NodeContext) -> int:
     subs = [session.declare_subscriber(keys.TRUTH, rec.on_truth),
             session.declare_subscriber(keys.ROVER_UBX, rec.on_ubx),
             session.declare_subscriber(keys.BASE_RTCM3, rec.on_rtcm)]
+    # the sources' acks heard before this node says READY (the client's thread says it at once,
+    # and a source may ack READY the moment it hears it)
+    sources = _SourceAcks(session) if ctx.lockstep else None
     client = LockstepClient(session, ctx.node) if ctx.lockstep else None
     rec.client = client
-    sources = _SourceAcks(session) if client is not None else None
     can_thread = threading.Thread(target=rec.can_loop, name="can-recorder", daemon=True)
     can_thread.start()
     done = client.done if client is not None else threading.Event()
