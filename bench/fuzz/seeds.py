@@ -143,8 +143,9 @@ def _fault_commands() -> list[bytes]:
 
     out = []
     for kind, spec in F.CATALOGUE.items():
-        params = {p.name: (7 if p.name == "prn" else p.choices[0]) for p in spec.params
-                  if p.required}
+        # a required value in range: a PRN, the first choice, else 1 (a latitude, a count)
+        params = {p.name: (7 if p.name == "prn" else (p.choices[0] if p.choices else 1))
+                  for p in spec.params if p.required}
         out.append(F.encode_command(F.inject(F.validate_fault(
             spec.targets[0], kind, 1.0, 2.0, params, fault_id=kind))))
     return out + [F.encode_command(F.clear("x")), F.encode_command(F.clear())]
