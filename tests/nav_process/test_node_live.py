@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -62,8 +63,9 @@ def test_live_node_runs_in_lockstep_and_matches_replay(router, tmp_path):
     run = tmp_path / "live"
     # the wires are played with no datalink latency: the node is told so (WireSim's scenario)
     sc_file = tmp_path / "half-doublet.toml"
-    sc_file.write_text((Path(REPO) / "scenarios" / "half-doublet.toml").read_text().replace(
-        "[gnss]\n", "[gnss]\ncorrection_latency_s = 0.0\n", 1))
+    text = re.sub(r"(?m)^correction_latency_s\s*=.*\n", "",
+                  (Path(REPO) / "scenarios" / "half-doublet.toml").read_text())
+    sc_file.write_text(text.replace("[gnss]\n", "[gnss]\ncorrection_latency_s = 0.0\n", 1))
     node = _start_node(router, str(sc_file), run, channel, "fast")
     session = open_client(router)
     bus = open_can_bus(channel=channel)
