@@ -16,9 +16,8 @@ from archytas.faults import FaultBoard, rng_for
 from archytas.faults.can_link import FaultyCanSender
 from archytas.faults.zenoh_link import FaultyPublisher
 from archytas.scenario import Fault, load_scenario
-from nav_computer.core import NavComputer
 from tests.faults.test_links_and_effects import ListPub, _ubx_frame
-from tests.helpers.nav_wiresim import WireSim, feed, scenario
+from tests.helpers.nav_wiresim import WireSim, run_nav, scenario
 
 
 class ListBus:
@@ -102,13 +101,9 @@ def test_given_duplicated_wires_when_the_ekf_runs_then_its_output_is_the_clean_r
         dup.append(e)
         if 4.0 <= e[0] - sim.t0 < 8.0:
             dup.append(e)
-    outs = []
-    for name, ev in (("clean", clean), ("dup", dup)):
-        nc = NavComputer(sc, "ekf", tmp_path / name)
-        feed(nc, ev)
-        nc.finish()
-        nc.close()
-        outs.append((nc.files.nav_path.read_bytes(), nc.report()))
+    outs = [(nc.files.nav_path.read_bytes(), nc.report())
+            for nc in (run_nav(sc, ev, tmp_path / name) for name, ev in
+                       (("clean", clean), ("dup", dup)))]
     assert outs[0][0].count(b"\n") > 100 and outs[0][0] == outs[1][0]
     fusion = outs[1][1]["fusions"]
     assert fusion["rover_epochs_duplicate"] == 4 and fusion["rover_epochs"] == \

@@ -95,6 +95,12 @@ def rtcm_msgs(pub: ListPub, dec: rtcm3.RtcmDecoder | None = None):
     return [(t, m) for t, f in pub.sent if (m := dec.feed(f)) is not None]
 
 
+def by_itow_epoch(pub: ListPub, cls) -> dict:
+    """Messages of type ``cls`` (NAV-PVT, NAV-TIMEGPS, ...) by true epoch second (their iTOW)."""
+    return {round(m.itow_ms / 1000.0 - T0 % 604_800): m for _, m in ubx_msgs(pub)
+            if isinstance(m, cls)}
+
+
 def rawx_by_epoch(pub: ListPub) -> dict[int, ubx.RawxEpoch]:
     """RAWX by true epoch second (rcvTow within 1 ms of the second: thesis clock starts at 0)."""
     return {round(m.rcv_tow_s - T0 % 604_800): m for _, m in ubx_msgs(pub)

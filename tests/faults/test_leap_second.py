@@ -8,20 +8,13 @@ Reference values: the fault's definition and a clean twin (exact)."""
 from __future__ import annotations
 
 import datetime as dt
-from dataclasses import replace
 
 import pytest
 
 from archytas.contracts import ubx
 from archytas.scenario import Fault
-from nav_computer.core import NavComputer
-from tests.faults.test_gnss_faults_nodes import T0, rawx_by_epoch, rover, ubx_msgs
-from tests.helpers.nav_wiresim import WireSim, feed, scenario
-
-
-def _by_tow(pub, cls):
-    return {round(m.itow_ms / 1000.0 - T0 % 604_800): m for _, m in ubx_msgs(pub)
-            if isinstance(m, cls)}
+from tests.faults.test_gnss_faults_nodes import by_itow_epoch, rawx_by_epoch, rover
+from tests.helpers.nav_wiresim import WireSim, run_nav, scenario, with_rawx
 
 
 @pytest.mark.parametrize("step", [1, -1])
@@ -33,8 +26,8 @@ def test_given_a_leap_second_when_the_rover_node_runs_then_gps_minus_utc_steps(s
     _, pub = rover(Fault("gps_receiver", "leap_second", 3.0, 0.0, {"step_s": step}),
                    duration_s=6.0)
     c, f = rawx_by_epoch(clean), rawx_by_epoch(pub)
-    tc, tf = _by_tow(clean, ubx.NavTimeGps), _by_tow(pub, ubx.NavTimeGps)
-    pc, pf = _by_tow(clean, ubx.NavPvt), _by_tow(pub, ubx.NavPvt)
+    tc, tf = by_itow_epoch(clean, ubx.NavTimeGps), by_itow_epoch(pub, ubx.NavTimeGps)
+    pc, pf = by_itow_epoch(clean, ubx.NavPvt), by_itow_epoch(pub, ubx.NavPvt)
     for e in range(7):
         d = step if e >= 3 else 0
         assert f[e].leap_s == c[e].leap_s + d and tf[e].leap_s == tc[e].leap_s + d
@@ -46,11 +39,6 @@ def test_given_a_leap_second_when_the_rover_node_runs_then_gps_minus_utc_steps(s
         assert utc(pc[e]) - utc(pf[e]) == dt.timedelta(seconds=d)
 
 
-def _rawx_with_leap(frame: bytes, leap: int) -> bytes:
-    m = ubx.UbxDecoder().feed(frame)
-    return ubx.encode_rawx(replace(m, leap_s=leap))
-
-
 def test_given_a_leap_second_mid_flight_when_the_ekf_runs_then_only_utc_moves(tmp_path):
     # GIVEN 10 s of wires whose RAWX leapS goes 18 -> 19 at t = 5 s; WHEN the EKF runs on them
     # and on the clean wires; THEN the nav CSV is byte-identical and the event log says
@@ -58,15 +46,11 @@ def test_given_a_leap_second_mid_flight_when_the_ekf_runs_then_only_utc_moves(tm
     sc = scenario()
     sim = WireSim(sc)
     clean = sim.wires(10.0)
-    bad = [(t, w, _rawx_with_leap(p, 19) if w == "ubx" and t - sim.t0 >= 5.0 else p)
+    bad = [(t, w, with_rawx(p, leap_s=19) if w == "ubx" and t - sim.t0 >= 5.0 else p)
            for t, w, p in clean]
-    outs = []
-    for name, ev in (("clean", clean), ("leap", bad)):
-        nc = NavComputer(sc, "ekf", tmp_path / name)
-        feed(nc, ev)
-        nc.finish()
-        nc.close()
-        outs.append((nc.files.nav_path.read_bytes(), nc.events))
+    outs = [(nc.files.nav_path.read_bytes(), nc.events)
+            for nc in (run_nav(sc, ev, tmp_path / name) for name, ev in
+                       (("clean", clean), ("leap", bad)))]
     assert outs[0][0].count(b"\n") > 100 and outs[0][0] == outs[1][0]
     got = [(round(e["sim_t_s"], 3), e["text"]) for e in outs[1][1] if e["kind"] == "gnss_leap"]
     assert got == [(5.0, "GPS-UTC now 19 s (was 18)")]

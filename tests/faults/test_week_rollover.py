@@ -10,23 +10,16 @@ the nearest week.  Reference values: the fault's definition and a clean twin (ex
 from __future__ import annotations
 
 import datetime as dt
-from dataclasses import replace
 
 import pytest
 
 from archytas.contracts import ubx
 from archytas.scenario import Fault
-from nav_computer.core import NavComputer
 from nav_computer.drivers.ubx import UbxDriver
-from tests.faults.test_gnss_faults_nodes import T0, rawx_by_epoch, rover, ubx_msgs
-from tests.helpers.nav_wiresim import WireSim, feed, scenario
+from tests.faults.test_gnss_faults_nodes import T0, by_itow_epoch, rawx_by_epoch, rover
+from tests.helpers.nav_wiresim import WireSim, run_nav, scenario, with_rawx
 
 WEEK = int(T0 // 604_800)
-
-
-def _by_tow(pub, cls):
-    return {round(m.itow_ms / 1000.0 - T0 % 604_800): m for _, m in ubx_msgs(pub)
-            if isinstance(m, cls)}
 
 
 @pytest.mark.parametrize("weeks", [-1024, 1024])
@@ -40,8 +33,8 @@ def test_given_a_week_rollover_when_the_rover_node_runs_then_its_week_and_date_a
     _, pub = rover(Fault("gps_receiver", "week_rollover", 3.0, 3.0, {"weeks": weeks}),
                    duration_s=8.0)
     c, f = rawx_by_epoch(clean), rawx_by_epoch(pub)
-    tc, tf = _by_tow(clean, ubx.NavTimeGps), _by_tow(pub, ubx.NavTimeGps)
-    pc, pf = _by_tow(clean, ubx.NavPvt), _by_tow(pub, ubx.NavPvt)
+    tc, tf = by_itow_epoch(clean, ubx.NavTimeGps), by_itow_epoch(pub, ubx.NavTimeGps)
+    pc, pf = by_itow_epoch(clean, ubx.NavPvt), by_itow_epoch(pub, ubx.NavPvt)
     want_week = WEEK - weeks if WEEK - weeks >= 0 else WEEK % 1024
     for e in range(9):
         on = 3 <= e < 6
@@ -55,8 +48,7 @@ def test_given_a_week_rollover_when_the_rover_node_runs_then_its_week_and_date_a
 
 
 def _rawx_with_week(frame: bytes, dweek: int) -> bytes:
-    m = ubx.UbxDecoder().feed(frame)
-    return ubx.encode_rawx(replace(m, week=m.week + dweek))
+    return with_rawx(frame, week=ubx.UbxDecoder().feed(frame).week + dweek)
 
 
 def test_given_rawx_weeks_off_when_the_driver_tags_them_then_the_time_of_week_is_kept():
@@ -83,13 +75,9 @@ def test_given_a_rollover_mid_flight_when_the_ekf_runs_then_its_output_is_the_cl
     clean = sim.wires(12.0)
     bad = [(t, w, _rawx_with_week(p, 1024) if w == "ubx" and 4.0 <= t - sim.t0 < 8.0 else p)
            for t, w, p in clean]
-    outs = []
-    for name, ev in (("clean", clean), ("rollover", bad)):
-        nc = NavComputer(sc, "ekf", tmp_path / name)
-        feed(nc, ev)
-        nc.finish()
-        nc.close()
-        outs.append((nc.files.nav_path.read_bytes(), nc.events))
+    outs = [(nc.files.nav_path.read_bytes(), nc.events)
+            for nc in (run_nav(sc, ev, tmp_path / name) for name, ev in
+                       (("clean", clean), ("rollover", bad)))]
     assert outs[0][0].count(b"\n") > 100 and outs[0][0] == outs[1][0]
     kinds = [(round(e["sim_t_s"], 3), e["kind"], e["text"]) for e in outs[1][1]
              if e["kind"].startswith("gnss_week")]

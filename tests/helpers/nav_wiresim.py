@@ -209,6 +209,24 @@ def feed(nc, events) -> None:
             nc.on_rtcm(payload)
 
 
+def run_nav(sc, events, out_dir: Path, estimator: str = "ekf"):
+    """A NavComputer fed ``events`` (``wires()``'s form) to the end, finished and closed: its
+    nav CSV at ``nc.files.nav_path``, ``nc.events``, ``nc.report()``."""
+    from nav_computer.core import NavComputer
+
+    nc = NavComputer(sc, estimator, out_dir)
+    feed(nc, events)
+    nc.finish()
+    nc.close()
+    return nc
+
+
+def with_rawx(frame: bytes, **fields) -> bytes:
+    """A RXM-RAWX frame re-encoded with some header fields replaced (week, leap_s, ...)."""
+    from dataclasses import replace
+
+    return ubx.encode_rawx(replace(ubx.UbxDecoder().feed(frame), **fields))
+
 class FakeEstimator:
     """Test double of ``nav_computer.types.Estimator``: weighted least-squares snapshot fix."""
 
