@@ -428,7 +428,11 @@ def test_link_down_up_mid_run_flagged_counted_and_recovered(flap_run):
     assert nodes["imu_can"]["can_bus"]["errors"] == {"tx_ENETDOWN": nodes["imu_can"]["send_errors"]}
     assert nodes["recorder"]["wires"]["can"]["frames"] == sent
     assert nav["wires"]["can"]["frames_received"] == sent
-    assert nav["wires"]["can"]["lost_samples"] == round((back_s - last_s) * 200) - 1
+    # the samples between the last one before and the first one after; one more when the link
+    # went down between two frames of a sample: that cut sample is dropped as partial at "IMU
+    # lost" and counted lost too (CI run 8 of session 7: 125 for 124 between)
+    between = round((back_s - last_s) * 200) - 1
+    assert nav["wires"]["can"]["lost_samples"] in (between, between + 1)
     # one ENETDOWN per receiving socket, nothing repeated (a busy loop would count thousands)
     for node in ("recorder", "nav_computer"):
         (line,) = bus_lines(run_dir, node)
