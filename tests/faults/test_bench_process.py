@@ -30,13 +30,17 @@ import numpy as np
 import pytest
 
 from archytas.app.launcher import run
+from archytas.contracts.clock import LOCKSTEP_WINDOW_S
 from archytas.scenario import Fault
+from nav_computer.watchdog import GNSS_LOST_EPOCHS
 from tests.helpers.bench_faults import ABS, GPS, GYRO, Tlog, _errors, _record, _scenario
 
 pytestmark = [pytest.mark.integration, pytest.mark.bench]
 
 GNSS_INTERVAL_S = 1.0  # scenarios/approach.toml gnss.rate_hz = 1
-GNSS_LOST_AFTER_S = 1.5 * GNSS_INTERVAL_S  # nav_computer.watchdog.GNSS_LOST_EPOCHS
+# nav_computer.watchdog: lost after GNSS_LOST_EPOCHS intervals without an epoch, judged on the GNSS
+# sources' lockstep clock, which may lag the IMU's by up to the lockstep window
+GNSS_LOST_AFTER_S = GNSS_LOST_EPOCHS * GNSS_INTERVAL_S + LOCKSTEP_WINDOW_S
 
 
 def _pf(run_dir: Path, rep: dict) -> list[dict]:
@@ -74,6 +78,23 @@ def _max_gap_s(tl: Tlog, t0: float, t1: float) -> float:
     ts = sorted({m.time_boot_ms / 1000.0 for _, m in tl.of("GLOBAL_POSITION_INT")
                  if t0 <= m.time_boot_ms / 1000.0 <= t1})
     return max(np.diff([t0, *ts, t1]))
+
+
+def _rawx_sim_times(run_dir: Path, rep: dict) -> list[float]:
+    """Sim times of the rover's RXM-RAWX epochs as recorded on the wire (rover.ubx)."""
+    from pyubx2 import UBXReader
+
+    week = rep.get("start_gps_week")
+    tow0 = rep.get("start_gps_tow_s")
+    if week is None or tow0 is None:
+        top = json.loads((run_dir / "report.json").read_text())
+        week, tow0 = top["start_gps_week"], top["start_gps_tow_s"]
+    out = []
+    with open(run_dir / "rover.ubx", "rb") as f:
+        for _raw, m in UBXReader(f, protfilter=2):
+            if m is not None and m.identity == "RXM-RAWX":
+                out.append(round((m.week - week) * 604800.0 + m.rcvTow - tow0, 3))
+    return out
 
 
 def _nav(run_dir: Path) -> dict:
@@ -173,12 +194,20 @@ def test_rover_emulator_killed_gnss_lost_flagged_and_recovers(process_run):
     GNSS lost is flagged 0.5 epoch interval after the first missing epoch (<= 1 s; so at most
     1.5 intervals after the last epoch), the nav computer coasts inside its 3 sigma, and GNSS is
     regained within 2 epochs of the receiver's return (a restarted receiver: new lock, new
-    clock)."""
+    clock).
+
+    The last epoch is read from the recorded wire (rover.ubx): the receiver may publish the
+    epoch at its last ack's next step and be killed before acking it (seen: last ack 51.95 s,
+    epoch 52.0 s on the wire, GNSS lost at 53.34 s = 52.0 + 1.3 intervals + IMU step)."""
     run_dir, rep, tl = process_run
     killed, _ = _kill(_pf(run_dir, rep), "gps_receiver")
-    t_last = killed["last_ack_sim_s"]
+    t_ack = killed["last_ack_sim_s"]
     back = killed["down_until_sim_s"]
-    first_missing = math.floor(t_last / GNSS_INTERVAL_S + 1e-6) * GNSS_INTERVAL_S + GNSS_INTERVAL_S
+    epochs = _rawx_sim_times(run_dir, rep)
+    t_last = max(t for t in epochs if t <= t_ack + GNSS_INTERVAL_S)
+    assert t_last >= t_ack - GNSS_INTERVAL_S  # the receiver published up to its kill
+    assert not any(t_last < t < back for t in epochs)  # silent while dead
+    first_missing = t_last + GNSS_INTERVAL_S
     t_lost = tl.first_text("GNSS lost", t_last)
     t_health = tl.first("SYS_STATUS", lambda m: not m.onboard_control_sensors_health & GPS, t_last)
     assert t_lost is not None and t_health is not None, tl.texts()
@@ -201,7 +230,7 @@ def test_rover_emulator_killed_gnss_lost_flagged_and_recovers(process_run):
     _record(
         "gps_receiver process_kill",
         alert_after_first_missing_epoch_s=round(alert - first_missing, 2),
-        alert_after_last_ack_s=round(alert - t_last, 2),
+        alert_after_last_epoch_s=round(alert - t_last, 2),
         recover_after_return_s=round(max(t_back, t_h2) - back, 2),
         down_sim_s=GPS_DOWN_S,
         mavlink_max_gap_s=round(gap, 3),
