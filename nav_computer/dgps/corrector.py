@@ -21,7 +21,7 @@ from nav_computer.dgps.carrier import (
     lock_seconds,
 )
 from nav_computer.dgps.geometry import AtmosphereFn, az_el
-from nav_computer.dgps.sigma import DgpsSigmaModel, pr_sigma_from_std_idx
+from nav_computer.dgps.sigma import DgpsSigmaModel, ReportedPrSigma
 from nav_computer.estimators.hatch import L1_WAVELENGTH_M
 from nav_computer.types import GnssEpoch, SatObservation
 
@@ -42,6 +42,7 @@ class DgpsStats:
     ephemerides: int = 0
     max_age_used_s: float = 0.0
     epochs_retagged: int = 0  # receiver clock offset > RX_CLOCK_RETAG_S: orbits at t_tag - b
+    pr_sigma_rises: int = 0  # prStdev reports taken at once, not averaged (ReportedPrSigma)
     age_hist: dict = field(default_factory=dict)
 
 
@@ -67,6 +68,7 @@ class DgpsCorrector:
         self.mode: str = "none"  # "none" (no epoch yet) | "dgps" | "standalone"
         self.stats = DgpsStats()
         self.sigma_model = DgpsSigmaModel(dgps_sigma_m)
+        self.pr_sigma = ReportedPrSigma()  # prStdev per satellite, de-quantized
         self._rates = CorrectionRates()
         self._clock = BaseClockCarry()
         self.base_carrier = BaseCarrierTrack()
@@ -207,7 +209,8 @@ class DgpsCorrector:
         ss = self._sat_states(es, t_s, rx, pr_raw)
         model, el = self._models(t_s, rx, ss.pos_ecef_m, corr.iono if corr else self.iono)
         pr = pr_raw + C_MPS * ss.clock_s - model
-        sig_rx = np.array([pr_sigma_from_std_idx(m.pr_std_idx) for m in have_eph])
+        sig_rx = self.pr_sigma.sigma_m(t_s, prns, [m.pr_std_idx for m in have_eph])
+        self.stats.pr_sigma_rises = self.pr_sigma.rises
         if corr is not None and age is not None:
             pred = [corr.predicted(p, float(age)) for p in prns]
             pr = pr - np.array([d for d, _ in pred])
@@ -251,7 +254,8 @@ class DgpsCorrector:
             return None
         self._count(fresh, age)
         return GnssEpoch(t_s=t_s, sats=tuple(sats), differential=fresh,
-                         correction_age_s=float(age) if age is not None else None)
+                         correction_age_s=float(age) if age is not None else None,
+                         clock_reset=bool(rawx.clk_reset))
 
     def _carrier_sd(self, meas, corr: BaseCorrections | None, age: float | None, t_s: float,
                     rx: np.ndarray, ss, el: np.ndarray) -> dict[int, dict]:

@@ -92,3 +92,56 @@ class DgpsSigmaModel:
 def pr_sigma_from_std_idx(idx: int) -> float:
     """RXM-RAWX prStdev: 0.01 m * 2^n (u-blox M8 interface description)."""
     return 0.01 * (2.0 ** int(idx))
+
+
+PRSTD_WINDOW_EPOCHS = 10  # epochs of one satellite's prStdev averaged (10 s at 1 Hz)
+PRSTD_MAX_GAP_S = 3.0  # a satellite unreported this long starts a new average (new lock)
+PRSTD_RISE_LEVELS = 2  # a report this many levels above the average is a real change
+
+
+class ReportedPrSigma:
+    """The receiver's code sigma per satellite from RXM-RAWX prStdev, de-quantized.
+
+    prStdev is 0.01 m * 2^n (u-blox M8 interface description): one level is a factor 2 in sigma,
+    4 in variance.  The receiver's own estimate (from its measured C/N0, noisy epoch to epoch)
+    sits between two levels for minutes and the report flips between them: weighting each epoch
+    by its report steps one satellite's variance x4 and back (measured, approach seeds 7-26: the
+    zenith satellite G15 between 0.16 and 0.32 m for single epochs, which moved the snapshot VPL
+    from 7.3 to 10.3 m each time, every one of the runs' 4-13 availability alarms).  The noise of
+    a satellite changes with its elevation and C/N0 over minutes, so the mean of the reported
+    variances over the last ``PRSTD_WINDOW_EPOCHS`` epochs is used (dithering: the mean of a
+    quantized quantity that crosses its quantization boundaries resolves below one step).  A
+    report ``PRSTD_RISE_LEVELS`` or more above the average level (rounded) is no flicker but a real change
+    (jamming, a C/N0 drop): used at once, the average restarted from it.  A rise is never
+    averaged away, a fall is taken over the window (conservative)."""
+
+    def __init__(self, window: int = PRSTD_WINDOW_EPOCHS, max_gap_s: float = PRSTD_MAX_GAP_S,
+                 rise_levels: int = PRSTD_RISE_LEVELS):
+        if window < 1:
+            raise ValueError(f"prStdev window must be >= 1 epoch, got {window}")
+        self.window = int(window)
+        self.max_gap_s = float(max_gap_s)
+        self.rise_levels = int(rise_levels)
+        self._hist: dict[int, list[int]] = {}
+        self._last_t: dict[int, float] = {}
+        self.rises = 0  # reports taken at once (real changes)
+
+    def sigma_m(self, t_s: float, prns: list[int], std_idx: list[int]) -> np.ndarray:
+        out = np.empty(len(prns))
+        for k, (p, n) in enumerate(zip(prns, std_idx, strict=True)):
+            n = int(n)
+            h = self._hist.get(p)
+            last = self._last_t.get(p)
+            if h is None or last is None or t_s - last > self.max_gap_s or t_s < last:
+                h = []  # first report, a new lock, or time went back (a replay restarted)
+            elif t_s == last:
+                h = h[:-1]  # the same epoch again: its report replaced
+            if h and n >= round(sum(h) / len(h)) + self.rise_levels:
+                self.rises += 1
+                h = []
+            h.append(n)
+            del h[:-self.window]
+            self._hist[p] = h
+            self._last_t[p] = t_s
+            out[k] = math.sqrt(sum(pr_sigma_from_std_idx(i) ** 2 for i in h) / len(h))
+        return out
