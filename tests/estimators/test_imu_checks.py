@@ -128,16 +128,35 @@ def test_single_spike_replaced_by_neighbour_mean_and_counted():
 
 def test_vibration_metric_reads_the_per_sample_sigma_and_flags_tenfold_noise():
     """For white noise the metric sqrt(EMA(d^2)/2) is the per-sample sigma (within 15 % for an
-    EMA of tau 0.5 s = 100 samples: relative sd ~ 1/sqrt(100))."""
+    EMA of tau 0.5 s = 100 samples: relative sd ~ 1/sqrt(100)); tenfold gyro noise crosses the
+    0.003 rad/s threshold after ~0.36 s (the EMA of tau 0.5 s reaching (0.003 / 0.0042)^2 = 51 %
+    of its new level: 0.5 ln(1 / 0.49)) and is flagged once it has held for vibe_hold_s; bound
+    hold + 0.6 s (the EMA's own spread, ~10 %, moves the crossing by ~0.1 s)."""
     chk = ImuChecks(RATE)
     _feed(chk, _stream(1000))
     va, vg = chk.vibration_metrics()
     assert np.allclose(vg, SIG_G, rtol=0.3) and np.allclose(va, SIG_A, rtol=0.3)
-    ev = _feed(chk, _stream(400, seed=2, sig_g=10 * SIG_G, t0=1000.0 + 1000 * DT))
+    ev = _feed(chk, _stream(600, seed=2, sig_g=10 * SIG_G, t0=1000.0 + 1000 * DT))
     on = [e for e in ev if e.key == "vibration" and e.on]
-    assert on and on[0].t_s - (1000.0 + 1000 * DT) <= 1.0
-    ev = _feed(chk, _stream(1000, seed=4, t0=1000.0 + 1400 * DT))
+    hold = ImuCheckConfig().vibe_hold_s
+    assert on and hold <= on[0].t_s - (1000.0 + 1000 * DT) <= hold + 0.6
+    ev = _feed(chk, _stream(1000, seed=4, t0=1000.0 + 1600 * DT))
     assert any(e.key == "vibration" and not e.on for e in ev)
+
+
+def test_a_vibration_transient_shorter_than_the_hold_is_not_flagged():
+    """GIVEN tenfold gyro noise for 0.7 s (a touchdown's impact: the gyro metric above the
+    threshold for up to 0.71 s on the approach seeds 7-26) THEN no "vibration high"; GIVEN it for
+    2 s THEN flagged.  Reference: the hold rule, vibe_hold_s = 1 s above the threshold."""
+    chk = ImuChecks(RATE)
+    _feed(chk, _stream(1000))
+    t = 1000.0 + 1000 * DT
+    ev = _feed(chk, _stream(140, seed=2, sig_g=10 * SIG_G, t0=t))
+    ev += _feed(chk, _stream(1000, seed=3, t0=t + 140 * DT))
+    assert not [e for e in ev if e.key == "vibration"]
+    t += 1140 * DT
+    ev = _feed(chk, _stream(400, seed=5, sig_g=10 * SIG_G, t0=t))
+    assert [e.key for e in ev if e.on] == ["vibration"]
 
 
 def test_invalid_bit_flags_at_once_and_clears_with_the_first_valid_sample():

@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from archytas.app.launcher import run
+from nav_computer.estimators.checks.imu import ImuCheckConfig
 from tests.helpers import imu_catalogue_schedule as S
 from tests.helpers.bench_faults import Tlog, _errors, _record, _scenario, mav2
 
@@ -187,12 +188,14 @@ def test_noise_increase_vibration_metric_flagged_and_cleared(device_run):
     """White noise x10 on accel and gyro: the vibration metric (imu_checks: high-passed
     per-axis sigma; VIBRATION x/y/z = accelerometer, NAMED_VALUE_FLOAT GYRO_VIBE = gyro)
     exceeds its threshold (0.003 rad/s; the tactical gyro's clean figure ~0.0007 rad/s,
-    tenfold noise ~0.005): STATUSTEXT "IMU vibration high" within 1 s (tau 0.5 s), cleared
-    after the end (hysteresis 0.7); error still bounded; nowhere else."""
+    tenfold noise ~0.005): STATUSTEXT "IMU vibration high" once the metric has been above the
+    threshold for the hold (imu_checks vibe_hold_s 1 s: vibration is a sustained condition, a
+    touchdown's impact is not): within 1 s (tau 0.5 s) + the hold, cleared after the end
+    (hysteresis 0.7); error still bounded; nowhere else."""
     run_dir, _, nav, tl = device_run
     t0, d, rec, _ = _win(S.DEVICE, "noise_increase")
     t_hi = tl.first_text("IMU vibration high", t0)
-    assert t_hi is not None and t_hi - t0 <= ALERT_S
+    assert t_hi is not None and t_hi - t0 <= ALERT_S + ImuCheckConfig().vibe_hold_s
     t_ok = tl.first_text("IMU vibration ok", t0 + d)
     assert t_ok is not None and t_ok - (t0 + d) <= 3.0  # EMA decay below 0.7 x threshold
     gv = [(t, m.value) for t, m in tl.of("NAMED_VALUE_FLOAT") if m.name == "GYRO_VIBE"]

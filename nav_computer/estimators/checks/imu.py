@@ -17,7 +17,12 @@ Two places, both in measurement time so a replay of the wires gives the same ver
   * vibration metric (PX4 ``accel/gyro_vibration_metric``: high-passed delta velocity / delta
     angle magnitude): per axis ``sqrt(EMA(d^2) / 2)`` of the first difference ``d`` of the
     sample values, time constant ``vibe_tau_s``; for white noise it reads the per-sample noise
-    sigma.  Above ``vibe_gyro_radps`` or ``vibe_accel_mps2`` -> "vibration high".
+    sigma.  Above ``vibe_gyro_radps`` or ``vibe_accel_mps2`` for ``vibe_hold_s`` without a
+    break -> "vibration high".  Vibration is a sustained condition; the hold keeps a transient
+    off it: at touchdown the gear's impact moves the gyro metric above 0.003 rad/s for up to
+    0.71 s (approach seeds 7-26: 7 of 20 nominal landings raised "vibration high" without a
+    hold, none with 1 s; the same persistence rule as ArduPilot's EKF check, 1 s of bad
+    variances before a failure).
   A sensor found bad opens a *bad interval* from the sample where the fault began (the first
   sample of the identical run, the first implausible jump): the fusion horizon lags the newest
   sample (0.2 s = 40 samples at 200 Hz), so samples already buffered but not yet fused are
@@ -66,6 +71,7 @@ class ImuCheckConfig:
     vibe_accel_mps2: float = 0.5
     vibe_gyro_radps: float = 0.003
     vibe_clear_ratio: float = 0.7  # hysteresis: cleared below this fraction of the threshold
+    vibe_hold_s: float = 1.0  # above the threshold this long without a break = vibration high
 
 
 @dataclass(frozen=True)
@@ -112,6 +118,7 @@ class ImuChecks:
         self._held: dict[str, tuple[float, ...] | None] = {n: None for n in SENSORS}
         self.heading_ok = True
         self.vibration_high = False
+        self._vibe_above_since: float | None = None  # first sample of the current exceedance
         self.events: list[CheckEvent] = []
         self.counts: Counter[str] = Counter()
         self.first_alert_s: dict[str, float] = {}
@@ -210,7 +217,12 @@ class ImuChecks:
         """High vibration on either sensor (with a clear ratio below the threshold)."""
         cfg = self.cfg
         vx, vg = self.vibration_metrics()
-        high = max(vx) > cfg.vibe_accel_mps2 or max(vg) > cfg.vibe_gyro_radps
+        above = max(vx) > cfg.vibe_accel_mps2 or max(vg) > cfg.vibe_gyro_radps
+        if not above:
+            self._vibe_above_since = None
+        elif self._vibe_above_since is None:
+            self._vibe_above_since = t
+        high = above and t - self._vibe_above_since >= cfg.vibe_hold_s - 1e-9
         low = (max(vx) < cfg.vibe_clear_ratio * cfg.vibe_accel_mps2
                and max(vg) < cfg.vibe_clear_ratio * cfg.vibe_gyro_radps)
         if high and not self.vibration_high:
