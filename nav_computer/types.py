@@ -63,6 +63,9 @@ class GnssEpoch:
     sats: tuple[SatObservation, ...]
     differential: bool  # True when DGPS corrections were applied
     correction_age_s: float | None
+    # the receiver announced a clock reset at this epoch (RXM-RAWX recStat clkReset: u-blox
+    # keeps its clock within +-0.5 ms by 1 ms jumps)
+    clock_reset: bool = False
 
 
 @dataclass

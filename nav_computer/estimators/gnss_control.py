@@ -7,7 +7,8 @@ Epoch integrity at the prior (``assess``, used by the EKF; see ``checks`` for th
 1. receiver clock jump: the snapshot fix's clock part significant (> gate sigma, > clock_jump_min_m)
    -> the estimator resets its clock state to it (flag ``clock_reset`` for flag_hold_s);
    a u-blox steering its clock by whole milliseconds moves every pseudorange by 300 km alike,
-   which must never exclude a satellite;
+   which must never exclude a satellite; a jump the receiver announces (RXM-RAWX clkReset) is
+   reset without the flag (expected, not a fault), as is one at a standalone <-> DGPS change;
 2. RAIM residual FDE (one exclusion per epoch);
 3. position consistency: snapshot fix vs prior; failing with self-consistent ranges -> solution
    separation names one bad satellite (excluded) or the epoch is ``gnss_inconsistent``: not
@@ -145,6 +146,8 @@ class GnssControl:
         # epoch integrity (module docstring): counters, and when each event was last seen
         self.clock_resets = 0
         self.mode_change_clock_resets = 0  # clock state reset at a standalone <-> DGPS change
+        self.announced_clock_resets = 0  # at a jump the receiver announced (clkReset)
+        self.clock_reset_announced = False  # the current epoch's clkReset
         self.correction_mode_changed = False
         self.gnss_resets = 0
         self.inconsistent_epochs = 0
@@ -176,6 +179,12 @@ class GnssControl:
             self.trend = TrendMonitor(cfg.trend_window)
         self.init.min_sats = cfg.min_sats
 
+    def clock_reset_counts(self) -> dict[str, int]:
+        """Clock state resets by cause: an unannounced jump (flagged), the receiver's announced
+        ms jump (clkReset) and a standalone <-> DGPS change (both expected, no flag)."""
+        return {"unannounced": self.clock_resets, "announced": self.announced_clock_resets,
+                "correction_mode_change": self.mode_change_clock_resets}
+
     def sats_of(self, epoch: GnssEpoch) -> EpochSats:
         """The epoch's satellites in ENU, minus the excluded ones."""
         if self.last_epoch_t_s is not None and epoch.t_s > self.last_epoch_t_s:
@@ -188,6 +197,7 @@ class GnssControl:
         if self.correction_mode_changed:
             self._trend_restart(epoch.t_s)
         self.differential = epoch.differential
+        self.clock_reset_announced = bool(epoch.clock_reset)
         sats = epoch_sats(self.tangent, epoch, self.cfg.use_carrier_smoothing,
                                        self.cfg.pr_sigma_floor_m)
         keep = [i for i, p in enumerate(sats.prns) if not self.exclusions.is_excluded(p, epoch.t_s)]
@@ -233,6 +243,12 @@ class GnssControl:
         if pc.clock_test > self.cfg.gate_sigma**2 and abs(dclk) > self.cfg.clock_jump_min_m:
             if self.correction_mode_changed:  # standalone <-> DGPS: reset, no alarm
                 self.mode_change_clock_resets += 1
+                return pc
+            if self.clock_reset_announced:
+                # the receiver's own ms jump, flagged on the wire: expected, reset without an
+                # alarm (RTKLIB and u-blox's own navigation absorb it the same way); an
+                # unannounced jump is the fault case below
+                self.announced_clock_resets += 1
                 return pc
             self.clock_resets += 1
             self.last_clock_reset_t_s = t_s

@@ -54,6 +54,7 @@ class SimConfig:
     # velocity is the CG's (exact with a zero lever arm)
     doppler_sigma_mps: float | None = None
     clock_jump: tuple[float, float] | None = None  # (since start, metres): a receiver clock step
+    clock_jump_announced: bool = False  # the jump's epoch carries the receiver's clkReset
     # single-differenced L1 carrier (the RTK estimator's input): range + clock + lambda N_i +
     # white noise of this 1-sigma (None: no carrier); N_i an integer drawn per satellite
     carrier_sigma_m: float | None = None
@@ -222,7 +223,10 @@ def simulate(cfg: SimConfig) -> SimRun:
                     **carrier,
                 )
             )
-        gnss[k] = GnssEpoch(T0_GPS_S + tk, tuple(obs), True, 2.0)
+        announced = (cfg.clock_jump_announced and cfg.clock_jump is not None
+                     and tk >= cfg.clock_jump[0] and not any(
+                         e.clock_reset for e in gnss.values() if e is not None))
+        gnss[k] = GnssEpoch(T0_GPS_S + tk, tuple(obs), True, 2.0, clock_reset=announced)
     return SimRun(cfg, imu, gnss, t, pos, vel, eul, tangent)
 
 

@@ -187,7 +187,7 @@ class ComplementaryEstimator:
         return self.control.last_clock_jump_m
 
     def report_extra(self, start_gps_s: float = 0.0) -> dict:
-        return {}
+        return {"clock_resets": self.control.clock_reset_counts()}
 
     # ---------------------------------------------------------------- predict (IMU rate)
     def predict(self, imu: ImuSample) -> None:

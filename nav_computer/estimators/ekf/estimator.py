@@ -139,7 +139,7 @@ class EkfEstimator:
         return self.control.last_clock_jump_m
 
     def report_extra(self, start_gps_s: float = 0.0) -> dict:
-        return {}
+        return {"clock_resets": self.control.clock_reset_counts()}
 
     # ---------------------------------------------------------------- predict
     def predict(self, imu: ImuSample) -> None:
