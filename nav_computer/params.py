@@ -135,6 +135,8 @@ EST_RANGES: dict[str, ParamRange] = {
                                      "chi-square threshold infinite"),
     "exclusion_hold_s": ParamRange(0.0, 3600.0, "hold time >= 0; an hour is a whole pass"),
     "consistency_window": ParamRange(1.0, 1000.0, "epochs averaged: at least one"),
+    "consistency_p_false_alarm": ParamRange(1e-12, 0.5, "a probability in (0, 1): 0 makes the "
+                                            "chi-square threshold infinite"),
     "raim_max_exclusions": ParamRange(0.0, 8.0, "0 = detection only; more than 8 of ~12 in "
                                       "view leaves nothing to check against"),
     "clock_jump_min_m": ParamRange(0.0, 1e5, "below a 1 ms clock jump (300 km) so that one is "

@@ -37,6 +37,12 @@ class EstimatorConfig:
     raim_p_false_alarm: float = 1e-4  # per epoch, chi-square threshold of the residual test
     exclusion_hold_s: float = 30.0  # an excluded satellite stays out this long, then probation
     consistency_window: int = 20  # epochs averaged by the NIS consistency monitor
+    # the NIS test's false-alarm probability per window, the RAIM's per-epoch 1e-4: the window
+    # slides every epoch (~10 independent windows on a 200 s approach, looked at ~180 times):
+    # 0.01 per window alarms in 32 % of simulated white consistent approaches (1e-4: 0.5 %,
+    # tests/estimators/test_nis_consistency.py), and raised "NIS high" in 3 of 20 nominal
+    # approach runs whose whole-run mean NIS was 0.98-0.99 (windows 1.36-1.38 against 1.30)
+    consistency_p_false_alarm: float = 1e-4
     # per epoch (single-fault hypothesis); more = detected, not isolated
     raim_max_exclusions: int = 1
     clock_jump_min_m: float = 1.0  # a significant common-mode innovation above this = clock jump

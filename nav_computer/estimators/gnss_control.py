@@ -137,7 +137,8 @@ class GnssControl:
         self.tangent = tangent
         self.exclusions = ExclusionList(cfg.exclusion_hold_s)
         self.coast = CoastMonitor(cfg.coast_after_s)
-        self.consistency = ConsistencyMonitor(cfg.consistency_window)
+        self.consistency = ConsistencyMonitor(cfg.consistency_window,
+                                              cfg.consistency_p_false_alarm)
         self.init = TwoEpochInit(cfg.min_sats)
         self.differential: bool | None = None
         self.last_raim: RaimResult | None = None
@@ -175,6 +176,7 @@ class GnssControl:
         self.exclusions.hold_s = cfg.exclusion_hold_s
         self.coast.coast_after_s = cfg.coast_after_s
         self.consistency.resize(cfg.consistency_window)
+        self.consistency.p_false_alarm = cfg.consistency_p_false_alarm
         if cfg.trend_window != self.trend._dx.maxlen:
             self.trend = TrendMonitor(cfg.trend_window)
         self.init.min_sats = cfg.min_sats

@@ -26,9 +26,15 @@ from nav_computer.estimators.checks.raim import chi2_threshold
 
 
 class ConsistencyMonitor:
-    """Mean NIS (per scalar measurement) over the last ``window`` epochs."""
+    """Mean NIS (per scalar measurement) over the last ``window`` epochs; inconsistent when the
+    sum exceeds its chi-square(n) quantile at ``p_false_alarm`` (Bar-Shalom et al. 2001, 5.4.2:
+    the EKF's sequential scalar innovations are independent, so their NIS sum over a window of
+    white errors is chi-square with the count of measurements)."""
 
-    def __init__(self, window: int) -> None:
+    def __init__(self, window: int, p_false_alarm: float = 1e-4) -> None:
+        if not 0.0 < p_false_alarm < 1.0:
+            raise ValueError(f"NIS test false-alarm probability {p_false_alarm!r} not in (0, 1)")
+        self.p_false_alarm = float(p_false_alarm)
         self._epochs: deque[tuple[float, int]] = deque(maxlen=window)
 
     def resize(self, window: int) -> None:
@@ -50,7 +56,7 @@ class ConsistencyMonitor:
         n = sum(c for _, c in self._epochs)
         if n < 10 or len(self._epochs) < max(2, (self._epochs.maxlen or 2) // 2):
             return False  # half a window at least (not the start-up transient)
-        return self.mean_nis() > chi2_threshold(n, 0.01) / n
+        return self.mean_nis() > chi2_threshold(n, self.p_false_alarm) / n
 
 
 class CoastMonitor:
