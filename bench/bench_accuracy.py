@@ -67,6 +67,7 @@ def _campaign(scenario: str, runs: int, jobs: int, seed: int, profile: str, out:
                 "h95_m": e.get("horizontal_95_m"), "v95_m": e.get("vertical_95_m"),
                 "nees_mean": (e.get("nees") or {}).get("mean"),
                 "within_3sigma_enu": e.get("within_3sigma_fraction_enu"),
+                "samples": e.get("samples"),
                 "integrity": e.get("integrity"),
             } for n, e in nav.items() if e.get("samples")},
         })
@@ -84,12 +85,20 @@ def _summary(c: dict) -> dict:
         h = [x["h95_m"] for x in rows]
         v = [x["v95_m"] for x in rows]
         w3 = [min(x["within_3sigma_enu"]) for x in rows if x["within_3sigma_enu"]]
+        # the criterion, ">= 99 % of samples within 3 sigma per axis": samples pooled
+        # over the campaign, per axis (a run's errors are dominated by its correlated part,
+        # one draw per run, so one run's own fraction is no sample of 99 %)
+        pw = [(x["within_3sigma_enu"], x["samples"]) for x in rows
+              if x["within_3sigma_enu"] and x.get("samples")]
+        n_all = sum(n for _, n in pw)
+        pooled = [sum(f[k] * n for f, n in pw) / n_all for k in range(3)] if n_all else None
         a = c["anees"].get(n) or {}
         s = {"runs": len(rows), "h95_median_m": statistics.median(h), "h95_worst_m": max(h),
              "v95_median_m": statistics.median(v), "v95_worst_m": max(v),
              "anees": a.get("mean"), "anees_bounds_95": a.get("bounds_95"),
              "anees_times_inside": a.get("fraction_of_times_within_bounds"),
-             "within_3sigma_worst_axis_min": min(w3) if w3 else None}
+             "within_3sigma_worst_axis_min": min(w3) if w3 else None,
+             "within_3sigma_pooled_enu": pooled}
         integ = [x["integrity"] for x in rows if x.get("integrity")]
         if integ:
             s["integrity"] = {
@@ -122,8 +131,9 @@ def _markdown(res: dict) -> str:
               f"({c['seeds'][0]}..{c['seeds'][-1]}), wall {c['wall_s']:.0f} s", "",
               f"| estimator | H95 seed {int(c['seeds'][0])} [m] "
               f"| V95 seed {int(c['seeds'][0])} [m] | H95 median / worst [m] | "
-              "V95 median / worst [m] | ANEES (95 % bounds) | worst-axis fraction in 3σ |",
-              "|---|---|---|---|---|---|---|"]
+              "V95 median / worst [m] | ANEES (95 % bounds) | in 3σ, worst axis of the worst run | "
+              "in 3σ, samples of all runs (E / N / U) |",
+              "|---|---|---|---|---|---|---|---|"]
         first = c["per_run"][0]["estimators"] if c["per_run"] else {}
         for n, x in s.items():
             if n.startswith("_"):
@@ -135,7 +145,9 @@ def _markdown(res: dict) -> str:
                      f"{_fmt(x['v95_median_m'])} / {_fmt(x['v95_worst_m'])} | "
                      f"{_fmt(x['anees'])} ({_fmt(b[0]) if b else 'n/a'}, "
                      f"{_fmt(b[1]) if b else 'n/a'}) | "
-                     f"{_fmt(x['within_3sigma_worst_axis_min'], 3)} |")
+                     f"{_fmt(x['within_3sigma_worst_axis_min'], 3)} | "
+                     + (" / ".join(_fmt(v, 3) for v in x["within_3sigma_pooled_enu"])
+                        if x.get("within_3sigma_pooled_enu") else "n/a") + " |")
         rows_i = [(n, x) for n, x in s.items() if not n.startswith("_") and x.get("integrity")]
         if rows_i:
             op = rows_i[0][1].get("operation")
