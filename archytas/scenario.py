@@ -162,6 +162,9 @@ class Nav:
     # the operation whose alert limits the integrity monitor judges the protection levels
     # against (archytas.contracts.integrity.OPERATIONS: LPV-200, GBAS-CAT-I)
     operation: str = DEFAULT_OPERATION
+    # the receivers' code noise from their datasheet (m), a floor under the wire's prStdev;
+    # unset: by the receivers' era (nav_computer.tuning: 1.5 m for thesis-1994, none for modern)
+    rx_code_sigma_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -418,6 +421,8 @@ def parse_scenario(raw: dict, source: str = "<dict>") -> Scenario:
     _choice(nav.operation, tuple(OPERATIONS), "nav.operation")
     if not isinstance(nav.rtcm_to_mavlink, bool):
         raise ConfigError(f"nav.rtcm_to_mavlink = {nav.rtcm_to_mavlink!r} must be true or false")
+    if nav.rx_code_sigma_m is not None:
+        _number(nav.rx_code_sigma_m, "nav.rx_code_sigma_m", 0.0, 100.0)
     faults = []
     if not isinstance(raw.get("faults", []), list):
         raise ConfigError("faults must be an array of tables ([[faults]])")
@@ -568,6 +573,8 @@ def dump_scenario_toml(sc: Scenario, header: str = "") -> str:
         lines.append("")
         lines.append(f"[{name}]")
         for k, v in table.items():
+            if v is None:  # TOML has no null: an unset optional key is left out (its default)
+                continue
             lines.append(f"{k} = {_toml_value(v)}")
         if runway:
             lines.append("")

@@ -46,6 +46,9 @@ class NavParams:
     elev_mask_deg: float = 5.0  # satellites below are not given to the estimator
     standalone_sigma_m: float = 5.0  # added (rss) to a standalone pseudorange's 1-sigma
     dgps_sigma_m: float = 0.0  # added (rss) to a DGPS-corrected pseudorange's modelled 1-sigma
+    # each receiver's code noise from its datasheet: a floor under the wire's prStdev (0: the
+    # wire alone); nav_computer.tuning sets it by receiver era
+    rx_code_sigma_m: float = 0.0
     # MAVLink link (nav_computer.mavlink): MAV_CMD_INJECT_FAILURE is DENIED unless this is set
     # (PX4's SYS_FAILURE_EN; setting it is itself a signed PARAM_SET)
     failure_inject_enabled: bool = False
@@ -66,6 +69,7 @@ NAV_IDS: dict[str, str] = {
     "elev_mask_deg": "NAV_ELEV_MASK",
     "standalone_sigma_m": "NAV_SA_SIG_M",
     "dgps_sigma_m": "NAV_DGPS_SIG_M",
+    "rx_code_sigma_m": "NAV_RX_CODE_SIG",
     "failure_inject_enabled": "SYS_FAILURE_EN",
     "rtcm_to_mavlink": "NAV_RTCM_FWD",
     "gcs_loss_s": "COM_DL_LOSS_T",
@@ -95,6 +99,8 @@ NAV_RANGES: dict[str, ParamRange] = {
     "standalone_sigma_m": ParamRange(0.0, 1000.0, "an added 1-sigma, >= 0; 1 km exceeds any "
                                      "standalone error but a spoofer's"),
     "dgps_sigma_m": ParamRange(0.0, 1000.0, "an added 1-sigma, >= 0"),
+    "rx_code_sigma_m": ParamRange(0.0, 100.0, "a code-noise 1-sigma, >= 0; 100 m is no GPS "
+                                  "receiver"),
     "failure_inject_enabled": ParamRange(0.0, 1.0, "boolean (SYS_FAILURE_EN)"),
     "rtcm_to_mavlink": ParamRange(0.0, 1.0, "boolean"),
     "gcs_loss_s": ParamRange(1.0, 300.0, "below 1 s a GCS's 1 Hz HEARTBEAT is lost between two; "

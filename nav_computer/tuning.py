@@ -17,6 +17,13 @@ from nav_computer.params import NavParams
 # standalone pseudorange 1-sigma beyond receiver noise, by era (SA on in 1994: 5 m Gauss-Markov
 # plus ephemeris/clock; SA off today: broadcast orbit and clock ~1.5 m) -- public facts
 STANDALONE_SIGMA_BY_PROFILE = {"thesis-1994": 6.0, "modern": 1.5}
+# each receiver's code noise from its datasheet, a floor under the wire's prStdev.  A 1994
+# receiver reported no per-measurement sigma; its datasheet figure is the seed's receiver noise
+# (1.5 m as calibrated to the seed's Table 3.1, archytas.gnss.profiles).  prStdev alone comes
+# in factor-2 levels: the nearest to 1.5 m is 1.28 m, 15 % short, which made the thesis EKF's
+# per-satellite NIS 1.26 (seed 1994 replay; 0.97 with the floor).  A modern receiver's prStdev
+# is its own per-measurement estimate: no floor.
+RX_CODE_SIGMA_BY_PROFILE = {"thesis-1994": 1.5, "modern": 0.0}
 
 
 def _vec3(v) -> tuple[float, float, float]:
@@ -31,6 +38,8 @@ def default_params(sc: Scenario) -> tuple[NavParams, EstimatorConfig]:
         output_rate_hz=50.0,
         base_latency_s=sc.gnss.correction_latency_s,  # the datalink's nominal latency (configured)
         standalone_sigma_m=STANDALONE_SIGMA_BY_PROFILE.get(sc.gnss.profile, 5.0),
+        rx_code_sigma_m=(float(sc.nav.rx_code_sigma_m) if sc.nav.rx_code_sigma_m is not None
+                         else RX_CODE_SIGMA_BY_PROFILE.get(sc.gnss.profile, 0.0)),
         rtcm_to_mavlink=sc.nav.rtcm_to_mavlink,
     )
     est = imu_tuning(EstimatorConfig(gate_sigma=sc.nav.gate_sigma,

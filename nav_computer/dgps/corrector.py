@@ -52,7 +52,7 @@ class DgpsCorrector:
     def __init__(self, max_age_s: float = 20.0, elev_mask_rad: float = math.radians(5.0),
                  use_dgps: bool = True, atmosphere: AtmosphereFn | None = None,
                  dgps_sigma_m: float = 0.5, standalone_sigma_m: float = 5.0,
-                 ref_week: int = 0):
+                 ref_week: int = 0, rx_code_sigma_m: float = 0.0):
         self.max_age_s = max_age_s
         self.elev_mask_rad = elev_mask_rad
         self.use_dgps = use_dgps
@@ -68,7 +68,8 @@ class DgpsCorrector:
         self.mode: str = "none"  # "none" (no epoch yet) | "dgps" | "standalone"
         self.stats = DgpsStats()
         self.sigma_model = DgpsSigmaModel(dgps_sigma_m)
-        self.pr_sigma = ReportedPrSigma()  # prStdev per satellite, de-quantized
+        # prStdev per satellite, de-quantized; the datasheet's code noise under it (NavParams)
+        self.pr_sigma = ReportedPrSigma(floor_m=rx_code_sigma_m)
         self._rates = CorrectionRates()
         self._clock = BaseClockCarry()
         self.base_carrier = BaseCarrierTrack()

@@ -113,12 +113,16 @@ class ReportedPrSigma:
     quantized quantity that crosses its quantization boundaries resolves below one step).  A
     report ``PRSTD_RISE_LEVELS`` or more above the average level (rounded) is no flicker but a real change
     (jamming, a C/N0 drop): used at once, the average restarted from it.  A rise is never
-    averaged away, a fall is taken over the window (conservative)."""
+    averaged away, a fall is taken over the window (conservative).  ``floor_m``: the receiver's
+    datasheet code noise, a floor under the result (NavParams.rx_code_sigma_m; 0: none)."""
 
     def __init__(self, window: int = PRSTD_WINDOW_EPOCHS, max_gap_s: float = PRSTD_MAX_GAP_S,
-                 rise_levels: int = PRSTD_RISE_LEVELS):
+                 rise_levels: int = PRSTD_RISE_LEVELS, floor_m: float = 0.0):
         if window < 1:
             raise ValueError(f"prStdev window must be >= 1 epoch, got {window}")
+        if not floor_m >= 0.0:
+            raise ValueError(f"code-noise floor must be >= 0 m, got {floor_m!r}")
+        self.floor_m = float(floor_m)
         self.window = int(window)
         self.max_gap_s = float(max_gap_s)
         self.rise_levels = int(rise_levels)
@@ -143,5 +147,6 @@ class ReportedPrSigma:
             del h[:-self.window]
             self._hist[p] = h
             self._last_t[p] = t_s
-            out[k] = math.sqrt(sum(pr_sigma_from_std_idx(i) ** 2 for i in h) / len(h))
+            out[k] = max(math.sqrt(sum(pr_sigma_from_std_idx(i) ** 2 for i in h) / len(h)),
+                         self.floor_m)
         return out

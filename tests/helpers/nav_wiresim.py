@@ -36,11 +36,12 @@ G_MPS2 = 9.80665
 
 def scenario(name: str = "half-doublet"):
     """The scenario with a zero-latency datalink: WireSim delivers each base epoch at its own
-    time."""
+    time; its synthetic receiver's prStdev is its code noise, so no datasheet floor under it."""
     from dataclasses import replace
 
     sc = load_scenario(name)
-    return replace(sc, gnss=replace(sc.gnss, correction_latency_s=0.0))
+    return replace(sc, gnss=replace(sc.gnss, correction_latency_s=0.0),
+                   nav=replace(sc.nav, rx_code_sigma_m=0.0))
 
 
 def common_error_m(prn: int, t_s: float) -> float:

@@ -65,7 +65,9 @@ def test_live_node_runs_in_lockstep_and_matches_replay(router, tmp_path):
     sc_file = tmp_path / "half-doublet.toml"
     text = re.sub(r"(?m)^correction_latency_s\s*=.*\n", "",
                   (Path(REPO) / "scenarios" / "half-doublet.toml").read_text())
-    sc_file.write_text(text.replace("[gnss]\n", "[gnss]\ncorrection_latency_s = 0.0\n", 1))
+    # and its synthetic receiver's prStdev is its code noise (no datasheet floor, as WireSim's)
+    text = text.replace("[gnss]\n", "[gnss]\ncorrection_latency_s = 0.0\n", 1)
+    sc_file.write_text(text.replace("[nav]\n", "[nav]\nrx_code_sigma_m = 0.0\n", 1))
     node = _start_node(router, str(sc_file), run, channel, "fast")
     session = open_client(router)
     bus = open_can_bus(channel=channel)

@@ -83,3 +83,21 @@ def test_satellites_are_independent_and_a_repeated_epoch_replaces_its_report():
 def test_a_bad_window_is_refused():
     with pytest.raises(ValueError, match="window"):
         ReportedPrSigma(window=0)
+
+
+def test_the_datasheet_code_noise_is_a_floor_under_the_wire():
+    """GIVEN the thesis receiver (the seed's receiver noise 1.5 m, its datasheet figure; the
+    nearest prStdev level is 1.28 m, n = 7) THEN the sigma used is 1.5 m, not the level; a
+    report above the floor (2.56 m, n = 8) is used as reported; the half-doublet's nav computer
+    is configured so (nav_computer.tuning), the modern approach's is not (its prStdev is the
+    receiver's own per-measurement estimate)."""
+    from archytas.scenario import load_scenario
+    from nav_computer.tuning import default_params
+
+    r = ReportedPrSigma(floor_m=1.5)
+    assert r.sigma_m(0.0, [4], [7])[0] == pytest.approx(1.5)
+    assert r.sigma_m(0.0, [5], [8])[0] == pytest.approx(2.56)
+    assert default_params(load_scenario("half-doublet"))[0].rx_code_sigma_m == pytest.approx(1.5)
+    assert default_params(load_scenario("approach"))[0].rx_code_sigma_m == 0.0
+    with pytest.raises(ValueError, match="floor"):
+        ReportedPrSigma(floor_m=-1.0)
