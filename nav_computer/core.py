@@ -119,7 +119,8 @@ class NavComputer:
             max_age_s=nav.dgps_max_age_s, elev_mask_rad=math.radians(nav.elev_mask_deg),
             use_dgps=nav.use_dgps, atmosphere=broadcast_atmosphere(),
             dgps_sigma_m=nav.dgps_sigma_m, standalone_sigma_m=nav.standalone_sigma_m,
-            ref_week=scenario.time.start_gps.week, rx_code_sigma_m=nav.rx_code_sigma_m)
+            ref_week=scenario.time.start_gps.week, rx_code_sigma_m=nav.rx_code_sigma_m,
+            clock_s1_s=self.params.est.clock_s1_s, clock_s2_per_s=self.params.est.clock_s2_per_s)
         g = float(local_gravity_mps2(o.lat_rad, o.alt_m))
         self.predictor = OutputPredictor(np.array([0.0, 0.0, -g]))
         self.files = NavOutputFiles(Path(out_dir), self.tag, self.plane, append=self.restart > 0)

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from archytas.contracts.ubx import IonoUtc
+from archytas.frames import C_MPS
 
 
 def robust_inliers(x: np.ndarray, k: float = 5.0, floor: float = 0.5) -> np.ndarray:
@@ -50,6 +51,75 @@ class BaseClockCarry:
         self.offsets = {p: (self.offsets[p] if p in kept else d - self.clock_m)
                         for p, d in raw_m.items()}
         return self.clock_m
+
+
+class BaseClockSmoother:
+    """The carried base clock (``BaseClockCarry``) through a two-state clock Kalman filter
+    (phase, frequency; seed eq. 2.26-2.30 with the nav computer's clock densities S1, S2): the
+    clock removed from the corrections is then as smooth as a clock.
+
+    Why: the carried clock is the mean over the satellites of each one's delta, so whatever is
+    common to the satellites' deltas at one epoch and white -- the station's code noise averaged
+    (sigma / sqrt(n)), the seed's ionospheric random part (12.5 % white, one value for all
+    satellites, III.A.2) -- goes into it, and from it into every corrected rover pseudorange as
+    a common-mode white error the rover's clock state cannot follow (its process noise is a
+    clock's).  The per-satellite parts cancel rover minus station whatever clock is removed; a
+    smooth error of the removed clock is a clock error the rover's clock state absorbs.  Measured
+    on the half-doublet (thesis-1994, seed 2000): the carried clock's second difference had a
+    4.5 m sigma (a crystal's is ~0.3 m), the EKF's common-mode innovation 1.6 m.
+
+    Measurement noise: adapted from the filter's own innovations (their mean square less the
+    prediction's variance, over ~30 epochs, from the 6th epoch after a start; at least 0.1 m),
+    starting at 1 m.  A step of the
+    carried clock beyond ``step_m`` and 5 innovation sigmas (the station's own millisecond clock
+    jump) restarts the filter on it."""
+
+    def __init__(self, s1_s: float, s2_per_s: float, step_m: float = 1000.0,
+                 r0_m2: float = 1.0, r_min_m2: float = 0.01, ema_epochs: int = 30):
+        c2 = C_MPS * C_MPS
+        self.q1 = float(s1_s) * c2  # m^2/s
+        self.q2 = float(s2_per_s) * c2  # (m/s)^2/s
+        self.step_m = step_m
+        self.r = r0_m2
+        self.r_min = r_min_m2
+        self.alpha = 1.0 / ema_epochs
+        self.x: np.ndarray | None = None  # (clock m, drift m/s)
+        self.p = np.zeros((2, 2))
+        self.t_s: float | None = None
+        self._nu2 = r0_m2
+        self._since_start = 0
+        self.restarts = 0
+
+    def _start(self, t_s: float, z: float) -> float:
+        self.x = np.array([z, 0.0])
+        self.p = np.diag([self.r, 1e6])  # drift unknown: 1 km/s (a TCXO's 0.5 ppm is 150 m/s)
+        self.t_s = t_s
+        self._since_start = 0
+        return z
+
+    def update(self, t_s: float, z_m: float) -> float:
+        if self.x is None or self.t_s is None or t_s <= self.t_s:
+            return self._start(t_s, z_m)
+        dt = t_s - self.t_s
+        phi = np.array([[1.0, dt], [0.0, 1.0]])
+        q = np.array([[self.q1 * dt + self.q2 * dt**3 / 3.0, self.q2 * dt**2 / 2.0],
+                      [self.q2 * dt**2 / 2.0, self.q2 * dt]])
+        x = phi @ self.x
+        p = phi @ self.p @ phi.T + q
+        nu = z_m - x[0]
+        s = p[0, 0] + self.r
+        if abs(nu) > max(self.step_m, 5.0 * np.sqrt(s)):
+            self.restarts += 1
+            return self._start(t_s, z_m)
+        self._since_start += 1
+        if self._since_start > 5:  # the start's drift uncertainty gone (it makes nu^2 - p < 0)
+            self._nu2 += self.alpha * (nu * nu - p[0, 0] - self._nu2)
+            self.r = max(self.r_min, self._nu2)
+        k = p[:, 0] / s
+        self.x = x + k * nu
+        self.p = p - np.outer(k, p[0, :])
+        self.t_s = t_s
+        return float(self.x[0])
 
 
 RATE_WINDOW_EPOCHS = 10  # base epochs in the correction-rate fit (10 s at 1 Hz)

@@ -12,7 +12,12 @@ from archytas.contracts.rtcm3 import GpsEphemerisMsg, RtcmObservations, StationP
 from archytas.contracts.ubx import GNSS_ID_GPS, IonoUtc, RawxEpoch
 from archytas.frames import C_MPS, ecef_to_geodetic
 from archytas.gnss.ephemeris import Ephemeris, EphemerisSet, sat_states_for_receiver
-from nav_computer.dgps.base import BaseClockCarry, BaseCorrections, CorrectionRates
+from nav_computer.dgps.base import (
+    BaseClockCarry,
+    BaseClockSmoother,
+    BaseCorrections,
+    CorrectionRates,
+)
 from nav_computer.dgps.carrier import (
     CARRIER_MP_FRACTION,
     BaseCarrierTrack,
@@ -52,7 +57,8 @@ class DgpsCorrector:
     def __init__(self, max_age_s: float = 20.0, elev_mask_rad: float = math.radians(5.0),
                  use_dgps: bool = True, atmosphere: AtmosphereFn | None = None,
                  dgps_sigma_m: float = 0.5, standalone_sigma_m: float = 5.0,
-                 ref_week: int = 0, rx_code_sigma_m: float = 0.0):
+                 ref_week: int = 0, rx_code_sigma_m: float = 0.0,
+                 clock_s1_s: float = 4e-19, clock_s2_per_s: float = 1.58e-18):
         self.max_age_s = max_age_s
         self.elev_mask_rad = elev_mask_rad
         self.use_dgps = use_dgps
@@ -72,6 +78,9 @@ class DgpsCorrector:
         self.pr_sigma = ReportedPrSigma(floor_m=rx_code_sigma_m)
         self._rates = CorrectionRates()
         self._clock = BaseClockCarry()
+        # the clock removed from the corrections: the carried one, smoothed as a clock (the
+        # nav computer's clock densities, EstimatorConfig clock_s1_s / clock_s2_per_s)
+        self._clock_smooth = BaseClockSmoother(clock_s1_s, clock_s2_per_s)
         self.base_carrier = BaseCarrierTrack()
         self.rover_arcs = RoverCarrierArcs()
         self._es_cache: dict[tuple, EphemerisSet] = {}
@@ -151,7 +160,8 @@ class DgpsCorrector:
         model, _ = self._models(t_s, self.base_pos_ecef_m, ss.pos_ecef_m, self.iono)
         delta = pr + C_MPS * ss.clock_s - model - ss.range_m  # the seed's DELTAS
         raw = {p: float(d) for p, d in zip(prns, delta, strict=False)}
-        clock = self._clock.update(raw)
+        carried = self._clock.update(raw)
+        clock = self._clock_smooth.update(t_s, carried)
         d_m = {p: raw[p] - clock for p in prns}
         iode = {p: self.ephemerides[p].iode for p in prns}
         _, el = az_el(self.base_pos_ecef_m, ss.pos_ecef_m)

@@ -20,6 +20,7 @@ from archytas.gnss.ephemeris import EphemerisSet, sat_states_for_receiver
 from archytas.scenario import load_scenario
 from emulators.reference_station.node import StationEmulator
 from nav_computer.dgps import BaseClockCarry, CorrectionRates, DgpsSigmaModel, robust_inliers
+from nav_computer.dgps.base import BaseClockSmoother
 
 
 class _Truth:
@@ -127,6 +128,69 @@ def test_base_clock_carry_telescopes_where_a_median_random_walks():
     s_ours, s_med = float(np.std(err_ours)), float(np.std(err_median))
     assert s_ours < 1.0, s_ours
     assert s_med > 4.0 * s_ours, (s_ours, s_med)
+
+
+def _crystal(n: int, seed: int) -> np.ndarray:
+    """A seed crystal's phase in metres, 1 s steps (archytas.gnss.errors.ReceiverClock, seed
+    eq. 2.26-2.30 with S1 4e-19 s, S2 1.58e-18 1/s), drifting from 0.3 m/s."""
+    from archytas.gnss.errors import ReceiverClock
+
+    clk = ReceiverClock(4e-19, 1.58e-18, np.random.default_rng(seed), drift=1e-9)
+    out = []
+    for _ in range(n):
+        clk.step(1.0)
+        out.append(clk.bias_s * C_MPS)
+    return np.array(out)
+
+
+def _steady_state_sd(s1: float, s2: float, r_m2: float) -> float:
+    """The clock filter's steady-state posterior sigma of the phase (m), from the discrete
+    Riccati equation iterated here (independent of the code under test)."""
+    c2 = C_MPS**2
+    q1, q2 = s1 * c2, s2 * c2
+    q = np.array([[q1 + q2 / 3.0, q2 / 2.0], [q2 / 2.0, q2]])
+    f = np.array([[1.0, 1.0], [0.0, 1.0]])
+    p = np.eye(2) * 10.0
+    for _ in range(500):
+        pp = f @ p @ f.T + q
+        k = pp[:, 0] / (pp[0, 0] + r_m2)
+        p = pp - np.outer(k, pp[0, :])
+    return float(np.sqrt(p[0, 0]))
+
+
+def test_base_clock_smoother_removes_the_white_common_part():
+    """GIVEN a carried base clock = a seed crystal + a white part common to the satellites of
+    1.6 m sigma (the half-doublet's: the seed's ionospheric random factor, one value for all
+    satellites, and the station's noise averaged; measured 1.65 m there) WHEN smoothed as a
+    clock with the seed's densities THEN its error against the true clock is the steady-state
+    Kalman sigma (1.13 m for the seed's crystal, from the Riccati equation; within 15 %), its
+    second difference is under half the input's, and the adapted measurement noise is the
+    white part's variance within 35 %.  (In the EKF what counts is that the removed clock now
+    moves as a clock does: on the half-doublet seed 2000 the mean NIS went 1.64 -> 1.09.)"""
+    rng = np.random.default_rng(5)
+    truth = _crystal(300, 6)
+    z = truth + rng.normal(0.0, 1.6, truth.size)
+    sm = BaseClockSmoother(4e-19, 1.58e-18)
+    out = np.array([sm.update(float(k), float(zk)) for k, zk in enumerate(z)])
+    sd = float(np.std((out - truth)[50:]))
+    assert sd == pytest.approx(_steady_state_sd(4e-19, 1.58e-18, 1.6**2), rel=0.15)
+    assert np.std(np.diff(out[50:], 2)) < 0.5 * np.std(np.diff(z[50:], 2))
+    assert sm.r == pytest.approx(1.6**2, rel=0.35)
+
+
+def test_base_clock_smoother_follows_a_clean_clock_and_restarts_on_a_millisecond_jump():
+    """GIVEN a clean carried clock (a modern station: its averaged code noise ~0.05 m) THEN the
+    smoothed clock stays within 0.3 m of it after its start (the crystal's wander against the
+    0.1 m noise floor); GIVEN the station's own 1 ms clock jump (299.8 km) THEN the filter
+    restarts on it at once (the corrections never see a 300 km transient)."""
+    rng = np.random.default_rng(7)
+    truth = _crystal(200, 8)
+    z = truth + rng.normal(0.0, 0.05, truth.size)
+    z[120:] += C_MPS * 1e-3
+    sm = BaseClockSmoother(4e-19, 1.58e-18)
+    out = np.array([sm.update(float(k), float(zk)) for k, zk in enumerate(z)])
+    assert np.max(np.abs(out - z)[30:]) < 0.3
+    assert sm.restarts == 1 and abs(out[120] - z[120]) < 1.0
 
 
 def test_one_satellite_step_does_not_leak_into_the_carried_clock():
