@@ -98,7 +98,9 @@ class BaseClockSmoother:
         return z
 
     def update(self, t_s: float, z_m: float) -> float:
-        if self.x is None or self.t_s is None or t_s <= self.t_s:
+        if self.x is not None and self.t_s is not None and t_s == self.t_s:
+            return float(self.x[0])  # the same base epoch again (a duplicated frame): no news
+        if self.x is None or self.t_s is None or t_s < self.t_s:
             return self._start(t_s, z_m)
         dt = t_s - self.t_s
         phi = np.array([[1.0, dt], [0.0, 1.0]])
