@@ -83,6 +83,11 @@ class InitialFix:
     drift_var: float  # of the drift, likewise
 
 
+# no receiver oscillator drifts faster: 10 ppm (a poor crystal; a TCXO is 0.5 ppm, 150 m/s),
+# while a 1 ms clock jump between two fixes 1 s apart reads 300 km/s
+MAX_INIT_DRIFT_MPS = 3000.0
+
+
 class TwoEpochInit:
     """Start: a snapshot fix at two epochs gives position, velocity, clock and drift.
 
@@ -91,17 +96,30 @@ class TwoEpochInit:
     their covariance is (P_0 + P_1) / dt^2 per axis and with its correlations: the vertical's
     is about VDOP^2 / HDOP^2 times the horizontal's, which a single east variance for all
     three axes understated 3.5 times (measured: half-doublet, thesis-1994, seed 1994, a
-    vertical velocity 11.4 m/s off at 1.75 m/s sigma, after which every epoch was rejected)."""
+    vertical velocity 11.4 m/s off at 1.75 m/s sigma, after which every epoch was rejected).
+
+    A receiver clock jump between the two fixes (announced by clkReset, or a clock difference
+    no oscillator drifts: above ``MAX_INIT_DRIFT_MPS``) would start the drift at 300 km/s for a
+    1 ms jump; the pair is refused and the start begins again from the second fix (measured:
+    approach seed 21, the receiver's ms jump 2 s into the run, between the two fixes: every one
+    of the run's 258 epochs then reset the clock state)."""
 
     def __init__(self, min_sats: int) -> None:
         self.min_sats = min_sats
         self._first: tuple[float, np.ndarray, float, np.ndarray] | None = None
+        self.refused_clock_jumps = 0
 
-    def offer(self, t_s: float, sats: EpochSats) -> InitialFix | None:
+    def offer(self, t_s: float, sats: EpochSats, clock_reset: bool = False) -> InitialFix | None:
+        """``clock_reset``: the receiver announced a clock jump at this epoch (clkReset)."""
         if len(sats.prns) < max(4, self.min_sats):
             return None
         fix = snapshot_fix(sats)
         if self._first is None or t_s - self._first[0] < 0.05 or t_s - self._first[0] > 5.0:
+            self._first = (t_s, fix.pos_enu_m, fix.clock_m, fix.cov)
+            return None
+        if clock_reset or abs(fix.clock_m - self._first[2]) > MAX_INIT_DRIFT_MPS * (
+                t_s - self._first[0]):
+            self.refused_clock_jumps += 1
             self._first = (t_s, fix.pos_enu_m, fix.clock_m, fix.cov)
             return None
         t0, p0, c0, cov0 = self._first

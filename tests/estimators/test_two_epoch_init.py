@@ -71,3 +71,27 @@ def test_given_a_start_when_the_ekf_starts_then_its_velocity_sigma_covers_the_fi
     # never tighter than the differenced fixes, nor than the configured initial sigma
     assert np.all(np.linalg.eigvalsh(p_vv - fix.vel_cov) >= -1e-9)
     assert np.min(np.linalg.eigvalsh(p_vv)) >= EstimatorConfig().init_vel_sigma_mps**2 - 1e-9
+
+
+ONE_MS_M = 299_792.458
+
+
+def test_a_clock_jump_between_the_two_fixes_restarts_the_start():
+    """GIVEN the receiver's 1 ms clock jump between the two fixes (approach seed 21: the ms jump
+    2 s into the run; the drift started at 300 km/s and every epoch then reset the clock state)
+    THEN no start from that pair, announced (clkReset) or not (a clock difference above 10 ppm,
+    MAX_INIT_DRIFT_MPS); the next pair after it starts with the true drift (0.2 m/s, within
+    its 3 sigma)."""
+    from nav_computer.estimators.gnss_control import MAX_INIT_DRIFT_MPS
+
+    x0 = np.array([100.0, -20.0, 300.0])
+    assert MAX_INIT_DRIFT_MPS < ONE_MS_M
+    for announced in (True, False):
+        rng = np.random.default_rng(3)
+        init = TwoEpochInit(min_sats=5)
+        assert init.offer(0.0, _epoch(x0, 30.0, rng)) is None
+        jumped = _epoch(x0 + V_TRUE, 30.2 + ONE_MS_M, rng)
+        assert init.offer(1.0, jumped, clock_reset=announced) is None
+        fix = init.offer(2.0, _epoch(x0 + 2 * V_TRUE, 30.4 + ONE_MS_M, rng))
+        assert fix is not None and init.refused_clock_jumps == 1
+        assert abs(fix.drift_mps - 0.2) <= 3.0 * np.sqrt(fix.drift_var)

@@ -251,7 +251,7 @@ class ComplementaryEstimator:
             self._t_s = t
         sats = self.control.sats_of(epoch)
         if not self._initialised:
-            fix = self.control.init.offer(t, sats)
+            fix = self.control.init.offer(t, sats, self.control.clock_reset_announced)
             if fix is not None:
                 self._start(fix)
             return []

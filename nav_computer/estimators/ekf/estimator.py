@@ -172,7 +172,7 @@ class EkfEstimator:
         ctl = self.control
         sats = ctl.sats_of(epoch)
         if not self._initialised:
-            fix = ctl.init.offer(t, sats)
+            fix = ctl.init.offer(t, sats, ctl.clock_reset_announced)
             if fix is not None:
                 self._start(fix)
             return []
