@@ -36,12 +36,16 @@ def _alarms(run_dir: Path) -> tuple[list[str], list[str]]:
     """The nav computer's (alarm, availability) events of one run, as 'kind: text'."""
     rep = json.loads((run_dir / "reports" / "nav_computer.json").read_text())
     alarms, avail = [], []
+    within: set[str] = set()  # the PL kinds that have been within their limit once
     for e in rep.get("events", []):
         kind = str(e.get("kind", ""))
         if kind.startswith("mode:init->"):
             continue  # the first fix
         if kind.startswith(AVAILABILITY_KINDS):
-            if ":on" in kind:
+            base = kind.rsplit(":", 1)[0]
+            if kind.endswith(":off"):
+                within.add(base)
+            elif base in within:  # above the limit after having been within it
                 avail.append(f"{kind}: {e.get('text', '')}")
         elif e.get("severity", 7) <= SEVERITY_WARNING or kind.startswith(ALARM_KINDS):
             alarms.append(f"{kind}: {e.get('text', '')}")
