@@ -286,17 +286,10 @@ def test_g_nav_survives_and_mavlink_keeps_its_rates(g_run):
 
 
 
-# Shortfalls measured after the realistic modern errors (time-correlated multipath, per-measurement
-# prStdev, the weighting model and correction rates of docs/navigation.md) landed; the causes are
-# not isolated yet (docs/faults.md 4.6).  strict=False: a pass is reported as XPASS.
-@pytest.mark.parametrize("kind", [
-    pytest.param("sat_clock_step", marks=pytest.mark.xfail(
-        strict=False, reason="measured: the stepped satellite excluded 0.42 s after the step")),
-    pytest.param("bad_ephemeris", marks=pytest.mark.xfail(
-        strict=False, reason="measured: a satellite glitch flag at the new broadcast orbit")),
-    pytest.param("sa_toggle", marks=pytest.mark.xfail(
-        strict=False, reason="measured: a satellite excluded when SA is switched on")),
-])
+# These three (and the iono storm and multipath burst below) were xfail after the realistic
+# modern errors landed; they have passed in every CI run since the base-tag / Doppler fixes of
+# session 7 (XPASS in 4 full runs), so they are plain tests again: a regression fails.
+@pytest.mark.parametrize("kind", ["sat_clock_step", "bad_ephemeris", "sa_toggle"])
 def test_g_constellation_faults_cancelled_by_dgps_no_false_alarm(g_run, kind):
     """GIVEN a space-segment fault (both receivers see it at the same GPS time) WHEN the rover
     runs DGPS with same-epoch corrections THEN DGPS cancels it (docs/faults.md 4.1): nothing is
@@ -310,8 +303,6 @@ def test_g_constellation_faults_cancelled_by_dgps_no_false_alarm(g_run, kind):
             max_err_minus_3sigma_m=round(g_run.bound_excess(t0, te), 2))
 
 
-@pytest.mark.xfail(strict=False, reason="measured: 'IMU bias inconsistent: uncertainty raised' "
-                   "(the bias watch) 3 s after the x5 storm's onset")
 def test_g_iono_storm_cancelled_onset_absorbed_as_a_clock_step(g_run):
     """GIVEN the ionospheric delay x5 switched on and off at once (constellation) THEN the
     common part cancels: no satellite excluded, no GPS health / glitch flag, error inside 3
@@ -391,12 +382,6 @@ def test_g_sky_mask_fewer_satellites_dop_and_sigma_grow_error_bounded(g_run, mod
             max_h_err_m=round(g_run.max_err(t0, t1 + 3.0), 2))
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "measured (session 6): the gate rejects nothing during the burst (0 rejected, largest test "
-    "ratio 0.61): RAIM detects without isolating and the epoch is de-weighted by its variance "
-    "factor, which 'rejected > clean' contradicts; the bound holds (error >= 0.35 m inside "
-    "3 sigma over the burst + hold); docs/faults.md 4.6"
-))
 def test_g_multipath_burst_gated_covariance_still_a_bound(g_run):
     """GIVEN 5 m extra code noise on every satellite for 10 s (rover) THEN the gate rejects the
     worst ranges (innovations rejected), RAIM that cannot isolate one satellite excludes none and
