@@ -60,3 +60,31 @@ def test_white_consistent_innovations_alarm_in_few_approaches_and_optimism_in_al
 def test_a_bad_false_alarm_probability_is_refused():
     with pytest.raises(ValueError, match="false-alarm"):
         ConsistencyMonitor(WINDOW, 0.0)
+
+
+def test_the_complementary_filters_epoch_nis_uses_the_full_innovation_covariance():
+    """GIVEN pseudorange innovations at one prior (they share its error: S = C P C' + R, the
+    prior 80 % of each diagonal, as on the half-doublet) drawn from exactly that covariance
+    (seeded) THEN the epoch NIS of the complementary filter averages m per epoch (chi-square(m),
+    within 5 %), whereas the sum of the scalar NIS has the right mean but several times the
+    chi-square variance 2m: the variance the sliding-window test would misread as
+    inconsistency."""
+    from nav_computer.estimators.complementary.estimator import ComplementaryEstimator
+
+    rng = np.random.default_rng(21)
+    m = 8
+    los = rng.normal(size=(m, 3))
+    los /= np.linalg.norm(los, axis=1)[:, None]
+    c = np.hstack([-los, np.ones((m, 1))])
+    p = np.diag([10.0, 10.0, 30.0, 40.0])
+    r = np.diag(np.full(m, 4.5))
+    s = c @ p @ c.T + r
+    lch = np.linalg.cholesky(s)
+    full, scalar = [], []
+    for _ in range(4000):
+        dz = lch @ rng.normal(size=m)
+        full.append(ComplementaryEstimator._epoch_nis(p, c, r, dz))
+        scalar.append(float(np.sum(dz * dz / np.diag(s))))
+    assert np.mean(full) == pytest.approx(m, rel=0.05)
+    assert np.var(full) == pytest.approx(2 * m, rel=0.15)
+    assert np.var(scalar) > 3.0 * 2 * m

@@ -307,8 +307,23 @@ class ComplementaryEstimator:
         self._sats_used = sub.prns
         self._consider = consider_position_cov(los[used], sub.sigma_m, sub.sigma_corr_m)
         self.control.coast.fused(t)
-        self.control.consistency.add_epoch(sum(dz[i] ** 2 / s_all[i] for i in used), len(used))
+        self.control.consistency.add_epoch(self._epoch_nis(p_now, c_sub, r_sub, dz[used]),
+                                           len(used))
         return records
+
+    @staticmethod
+    def _epoch_nis(p: np.ndarray, c: np.ndarray, r: np.ndarray, dz: np.ndarray) -> float:
+        """The epoch's NIS with the full innovation covariance, dz' (C P C' + R)^-1 dz: all
+        pseudoranges are innovated at one prior, so they share its error and the sum of their
+        scalar NIS is no chi-square(m) (half-doublet seed 1994: innovations' common mode 3.5 m,
+        the prior 80 % of each S, lag-1 autocorrelation -0.44; "NIS high" in 9 of 20 nominal
+        runs).  The full form is chi-square(m) for a consistent filter (Bar-Shalom et al. 2001,
+        5.4.2) -- the EKF's sequential scalar updates give it by construction."""
+        s = c @ p @ c.T + r
+        try:
+            return float(dz @ np.linalg.solve(s, dz))
+        except np.linalg.LinAlgError:
+            return float(np.sum(dz * dz / np.diag(s)))
 
     def _reset_clock_on_jump(self, t: float, sats: EpochSats, p_now: np.ndarray) -> bool:
         """A receiver clock jump (``GnssControl.clock_jump``: the snapshot fix's clock part
