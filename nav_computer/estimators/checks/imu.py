@@ -218,11 +218,10 @@ class ImuChecks:
         cfg = self.cfg
         vx, vg = self.vibration_metrics()
         above = max(vx) > cfg.vibe_accel_mps2 or max(vg) > cfg.vibe_gyro_radps
-        if not above:
-            self._vibe_above_since = None
-        elif self._vibe_above_since is None:
-            self._vibe_above_since = t
-        high = above and t - self._vibe_above_since >= cfg.vibe_hold_s - 1e-9
+        since = (self._vibe_above_since if self._vibe_above_since is not None else t) \
+            if above else None
+        self._vibe_above_since = since
+        high = since is not None and t - since >= cfg.vibe_hold_s - 1e-9
         low = (max(vx) < cfg.vibe_clear_ratio * cfg.vibe_accel_mps2
                and max(vg) < cfg.vibe_clear_ratio * cfg.vibe_gyro_radps)
         if high and not self.vibration_high:
