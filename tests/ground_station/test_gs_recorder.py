@@ -9,6 +9,7 @@ import os
 import socket
 import subprocess
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import can
@@ -34,56 +35,67 @@ def _free(kind=socket.SOCK_STREAM) -> int:
         return s.getsockname()[1]
 
 
-@pytest.mark.integration
-def test_recorder_records_every_wire(tmp_path, truth_sample):
-    _truth = truth_sample  # the same synthetic samples as the wirelog round trip
-
+@contextmanager
+def _recorder(run_dir: Path):
+    """A Zenoh router on loopback, the recorder as its own process writing into ``run_dir``, and
+    a client session; yields (session, CAN channel, the recorder's process); everything stopped
+    on the way out."""
     ep = f"tcp/127.0.0.1:{_free()}"
     router = zenoh.open(router_config(ep))
     channel = f"239.74.67.{200 + os.getpid() % 50}:{_free(socket.SOCK_DGRAM)}"
-    env = dict(os.environ, ARCHYTAS_SCENARIO="half-doublet", ARCHYTAS_RUN_DIR=str(tmp_path),
+    env = dict(os.environ, ARCHYTAS_SCENARIO="half-doublet", ARCHYTAS_RUN_DIR=str(run_dir),
                ARCHYTAS_ZENOH=ep, ARCHYTAS_MODE="fast", CAN_INTERFACE="archytas_loopback",
                CAN_CHANNEL=channel, PYTHONPATH=str(REPO))
     proc = subprocess.Popen([sys.executable, "-m", "ground_station.recorder"], env=env, cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     session = open_client(ep)
-    bus = open_can_bus("archytas_loopback", channel)
     try:
-        gate = LockstepGate(session, ["recorder"])
-        assert gate.wait_ready(30.0) == [], "recorder never said READY"
-        pubs = {k: reliable_publisher(session, k) for k in (keys.TRUTH, keys.ROVER_UBX,
-                                                            keys.BASE_RTCM3)}
-        truths, ubx, rtcm, frames = [], [], [], []
-        t0 = 1_450_000_000.0
-        for k in range(200):
-            s = _truth(k)
-            if s.t_s >= gate.window_s:  # the first window goes out before any ack
-                gate.wait_until(s.t_s)
-            payload = encode_truth(s)
-            truths.append(payload)
-            pubs[keys.TRUTH].put(payload)
-            m = can.Message(timestamp=t0 + s.t_s, arbitration_id=0x120, is_extended_id=False,
-                            data=bytes([k % 256, 1, 2, 3]))
-            frames.append(m)
-            bus.send(m)
-            if k % 20 == 0:
-                f = UBXMessage("NAV", "NAV-PVT", GET, iTOW=k * 5, numSV=8).serialize()
-                ubx.append(f)
-                pubs[keys.ROVER_UBX].put(f)
-            if k % 50 == 0:
-                rtcm.append(RTCM_1005)
-                pubs[keys.BASE_RTCM3].put(RTCM_1005)
-        final = _truth(199).t_s
-        session.put(keys.CLOCK_DONE, Done(final).encode())
-        out, _ = proc.communicate(timeout=30)
-        assert proc.returncode == 0, out.decode(errors="replace")
+        yield session, channel, proc
     finally:
         if proc.poll() is None:
             proc.terminate()
             proc.wait(10)
-        bus.shutdown()
         session.close()
         router.close()
+
+
+@pytest.mark.integration
+def test_recorder_records_every_wire(tmp_path, truth_sample):
+    _truth = truth_sample  # the same synthetic samples as the wirelog round trip
+
+    with _recorder(tmp_path) as (session, channel, proc):
+        bus = open_can_bus("archytas_loopback", channel)
+        try:
+            gate = LockstepGate(session, ["recorder"])
+            assert gate.wait_ready(30.0) == [], "recorder never said READY"
+            pubs = {k: reliable_publisher(session, k) for k in (keys.TRUTH, keys.ROVER_UBX,
+                                                                keys.BASE_RTCM3)}
+            truths, ubx, rtcm, frames = [], [], [], []
+            t0 = 1_450_000_000.0
+            for k in range(200):
+                s = _truth(k)
+                if s.t_s >= gate.window_s:  # the first window goes out before any ack
+                    gate.wait_until(s.t_s)
+                payload = encode_truth(s)
+                truths.append(payload)
+                pubs[keys.TRUTH].put(payload)
+                m = can.Message(timestamp=t0 + s.t_s, arbitration_id=0x120, is_extended_id=False,
+                                data=bytes([k % 256, 1, 2, 3]))
+                frames.append(m)
+                bus.send(m)
+                if k % 20 == 0:
+                    f = UBXMessage("NAV", "NAV-PVT", GET, iTOW=k * 5, numSV=8).serialize()
+                    ubx.append(f)
+                    pubs[keys.ROVER_UBX].put(f)
+                if k % 50 == 0:
+                    rtcm.append(RTCM_1005)
+                    pubs[keys.BASE_RTCM3].put(RTCM_1005)
+            final = _truth(199).t_s
+            session.put(keys.CLOCK_DONE, Done(final).encode())
+            out, _ = proc.communicate(timeout=30)
+            assert proc.returncode == 0, out.decode(errors="replace")
+        finally:
+            bus.shutdown()
     assert list(wirelog.iter_truth_bin(tmp_path / "truth.bin")) == truths
     assert list(wirelog.iter_ubx_frames(tmp_path / "rover.ubx")) == ubx
     assert list(wirelog.iter_rtcm_frames(tmp_path / "base.rtcm3")) == rtcm
@@ -107,16 +119,7 @@ def test_recorder_waits_for_a_gnss_source_behind_the_final_truth(tmp_path, truth
 
     from archytas.contracts.clock import READY, Ack
 
-    ep = f"tcp/127.0.0.1:{_free()}"
-    router = zenoh.open(router_config(ep))
-    channel = f"239.74.67.{200 + os.getpid() % 50}:{_free(socket.SOCK_DGRAM)}"
-    env = dict(os.environ, ARCHYTAS_SCENARIO="half-doublet", ARCHYTAS_RUN_DIR=str(tmp_path),
-               ARCHYTAS_ZENOH=ep, ARCHYTAS_MODE="fast", CAN_INTERFACE="archytas_loopback",
-               CAN_CHANNEL=channel, PYTHONPATH=str(REPO))
-    proc = subprocess.Popen([sys.executable, "-m", "ground_station.recorder"], env=env, cwd=REPO,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    session = open_client(ep)
-    try:
+    with _recorder(tmp_path) as (session, _channel, proc):
         gate = LockstepGate(session, ["recorder"])
         assert gate.wait_ready(30.0) == [], "recorder never said READY"
         ubx_pub = reliable_publisher(session, keys.ROVER_UBX)
@@ -136,10 +139,4 @@ def test_recorder_waits_for_a_gnss_source_behind_the_final_truth(tmp_path, truth
         ack_pub.put(Ack("gps_receiver", final).encode())
         out, _ = proc.communicate(timeout=30)
         assert proc.returncode == 0, out.decode(errors="replace")
-    finally:
-        if proc.poll() is None:
-            proc.terminate()
-            proc.wait(10)
-        session.close()
-        router.close()
     assert list(wirelog.iter_ubx_frames(tmp_path / "rover.ubx")) == [last]

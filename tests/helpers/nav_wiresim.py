@@ -310,3 +310,24 @@ def record_run_folder(run: Path, events, sc) -> None:
         {"can": can_w, "ubx": ubx_w, "rtcm": rtcm_w}[wire].write(payload)
     for w in (can_w, ubx_w, rtcm_w):
         w.close()
+
+
+def play_into_loop(loop, stream, on_chunk=None, chunk_s: float = 0.1) -> None:
+    """Feed a ``LiveLoop`` the (bench time, order, wire, payload) events of ``stream`` in order,
+    as its reader threads would: taken in chunks of ``chunk_s`` of bench time (the queue drained
+    at each chunk's start, then ``on_chunk()``), CAN frames counted as the CAN reader counts
+    them, acks as the IMU emulator's; drained at the end and the held frames flushed."""
+    chunk = 0
+    for bench, _, wire, payload in stream:
+        if int(bench / chunk_s) != chunk:
+            chunk = int(bench / chunk_s)
+            while loop.q.qsize():
+                loop.step(timeout=0.0)
+            if on_chunk is not None:
+                on_chunk()
+        if wire == "can":
+            loop.can_enqueued += 1  # as the CAN reader thread counts it
+        loop.enqueue(wire, ("imu_can", payload) if wire == "ack" else payload)
+    while loop.q.qsize():
+        loop.step(timeout=0.0)
+    loop.flush_held()

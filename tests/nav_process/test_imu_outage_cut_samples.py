@@ -32,7 +32,7 @@ from nav_computer.core import NavComputer
 from nav_computer.live import LiveLoop
 from nav_computer.output import TangentPlane
 from nav_computer.watchdog import IMU_LOST_AFTER_S
-from tests.helpers.nav_wiresim import FakeEstimator, WireSim, scenario
+from tests.helpers.nav_wiresim import FakeEstimator, WireSim, play_into_loop, scenario
 
 RATE_HZ = 200
 ACK_PERIOD_S = 0.02  # the IMU node's ack period (emulators/imu_can/node.py)
@@ -125,19 +125,8 @@ def test_outage_inside_samples_through_the_live_loop_flags_lost_once(tmp_path):
     stream.sort(key=lambda e: (e[0], e[1]))
     for src in ("gps_receiver", "reference_station"):  # the GNSS horizon out of the way
         loop.enqueue("ack", (src, 1e6))
-    chunk = 0
     try:
-        for bench, _, wire, payload in stream:  # taken in chunks of 0.1 s of bench time
-            if int(bench / 0.1) != chunk:
-                chunk = int(bench / 0.1)
-                while loop.q.qsize():
-                    loop.step(timeout=0.0)
-            if wire == "can":
-                loop.can_enqueued += 1  # as the CAN reader thread counts it
-            loop.enqueue(wire, ("imu_can", payload) if wire == "ack" else payload)
-        while loop.q.qsize():
-            loop.step(timeout=0.0)
-        loop.flush_held()
+        play_into_loop(loop, stream)  # taken in chunks of 0.1 s of bench time
         events = [(round(e["gps_s"] - sim.t0, 3), e["text"]) for e in nc.events
                   if "IMU" in e["text"]]
     finally:

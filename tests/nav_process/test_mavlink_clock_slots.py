@@ -23,7 +23,7 @@ from pymavlink import mavutil  # noqa: E402
 from nav_computer.core import NavComputer  # noqa: E402
 from nav_computer.live import LiveLoop  # noqa: E402
 from nav_computer.output import TangentPlane  # noqa: E402
-from tests.helpers.nav_wiresim import FakeEstimator, WireSim, scenario  # noqa: E402
+from tests.helpers.nav_wiresim import FakeEstimator, WireSim, play_into_loop, scenario  # noqa: E402
 from tests.helpers.net import free_udp_port  # noqa: E402
 
 DURATION_S = 8.0
@@ -82,19 +82,7 @@ def _run(tmp_path, events, live: bool = False) -> dict[str, list[int]]:
 
     try:
         if live:
-            chunk = 0
-            for bench, _, wire, payload in events:
-                if int(bench / 0.1) != chunk:
-                    chunk = int(bench / 0.1)
-                    while loop.q.qsize():
-                        loop.step(timeout=0.0)
-                    drain(0.0)
-                if wire == "can":
-                    loop.can_enqueued += 1  # as the CAN reader thread counts it
-                loop.enqueue(wire, ("imu_can", payload) if wire == "ack" else payload)
-            while loop.q.qsize():
-                loop.step(timeout=0.0)
-            loop.flush_held()
+            play_into_loop(loop, events, on_chunk=lambda: drain(0.0))
             assert loop.hold["released_by_timeout"] == 0
         for i, (_, _, wire, payload) in enumerate(events if not live else ()):
             if wire == "can":
