@@ -126,6 +126,7 @@ class LockstepClient:
             reliability=zenoh.Reliability.RELIABLE,
         )
         self._last = READY if resume_s is None else float(resume_s)
+        self._last_frames: int | None = None  # Ack.frames of the newest ack (a device wire)
         self._last_put_wall = time.monotonic()
         self._lock = threading.Lock()  # the publisher is closed under it (no put after close)
         self._closed = False
@@ -149,17 +150,18 @@ class LockstepClient:
             return
         self.done.set()
 
-    def _put(self, t: float | None) -> None:
-        """Publish ``t`` (None: the newest acked, read under the lock, so that the heartbeat
-        thread never puts an older value after a newer one of the node's thread)."""
+    def _put(self, t: float | None, frames: int | None = None) -> None:
+        """Publish ``t`` (None: the newest acked and its frame count, read under the lock, so
+        that the heartbeat thread never puts an older value after a newer one of the node's
+        thread)."""
         with self._lock:
             if self._closed:
                 return
             if t is None:
-                t = self._last
+                t, frames = self._last, self._last_frames
             self._last_put_wall = time.monotonic()
             try:
-                self._pub.put(Ack(self.node, t).encode())
+                self._pub.put(Ack(self.node, t, frames).encode())
             except zenoh.ZError:  # session closing: the node is ending anyway
                 pass
 
@@ -174,11 +176,14 @@ class LockstepClient:
             if time.monotonic() - self._last_put_wall >= self.heartbeat_s:
                 self._put(None)  # the node's newest ack, never a newer one
 
-    def ack(self, sim_time_s: float, force: bool = False) -> None:
+    def ack(self, sim_time_s: float, force: bool = False, frames: int | None = None) -> None:
+        """``frames``: how many frames the node has put on its device wire so far
+        (``contracts.clock.Ack``)."""
         self._started.set()
         if force or sim_time_s - self._last >= self.period_s - 1e-9:
-            self._last = sim_time_s
-            self._put(sim_time_s)
+            with self._lock:
+                self._last, self._last_frames = sim_time_s, frames
+            self._put(sim_time_s, frames)
 
     def close(self) -> None:
         self._started.set()

@@ -97,10 +97,14 @@ class SilentUntilResume:
 def run_truth_loop(session, node: str, lockstep: bool,
                    on_truth: Callable[[TruthState], None], idle_timeout_s: float = 600.0,
                    ack_period_s: float | None = None,
-                   stop: threading.Event | None = None) -> dict:
+                   stop: threading.Event | None = None,
+                   frames_sent: Callable[[], int] | None = None) -> dict:
     """Subscribe to truth, call ``on_truth`` for each sample in order, ack it (lockstep), and
     return when the flight node has said Done and every sample up to its final time has been
     processed.  Returns loop statistics.
+
+    ``frames_sent``: a node with a device wire besides Zenoh (the IMU's CAN) gives how many
+    frames it has put on it; each ack carries the count (``contracts.clock.Ack.frames``).
 
     ``stop`` ends the loop early (``stats["stopped"] = STOPPED_BY_SIGNAL``); without one, SIGTERM
     and SIGINT set the loop's own for its duration (``archytas.runio.stop_on_signals``), so a
@@ -108,7 +112,8 @@ def run_truth_loop(session, node: str, lockstep: bool,
     from archytas.runio import stop_on_signals
 
     with stop_on_signals(stop) as ev:
-        return _truth_loop(session, node, on_truth, idle_timeout_s, ack_period_s, ev)
+        return _truth_loop(session, node, on_truth, idle_timeout_s, ack_period_s, ev,
+                           frames_sent)
 
 
 STOPPED_BY_SIGNAL = "stop requested (SIGTERM / SIGINT)"
@@ -116,7 +121,7 @@ STOPPED_BY_SIGNAL = "stop requested (SIGTERM / SIGINT)"
 
 def _truth_loop(session, node: str, on_truth: Callable[[TruthState], None],
                 idle_timeout_s: float, ack_period_s: float | None,
-                stop: threading.Event) -> dict:
+                stop: threading.Event, frames_sent: Callable[[], int] | None = None) -> dict:
     from archytas.clock import LockstepClient
 
     q: queue.Queue[bytes] = queue.Queue()
@@ -157,9 +162,10 @@ def _truth_loop(session, node: str, on_truth: Callable[[TruthState], None],
             on_truth(ts)
             stats["truth_samples"] += 1
             stats["last_sim_t_s"] = ts.t_s
-            client.ack(ts.t_s)
+            client.ack(ts.t_s, frames=None if frames_sent is None else frames_sent())
     finally:
-        client.ack(stats["last_sim_t_s"] or 0.0, force=True)
+        client.ack(stats["last_sim_t_s"] or 0.0, force=True,
+                   frames=None if frames_sent is None else frames_sent())
         sub.undeclare()
         client.close()
     return stats

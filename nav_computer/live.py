@@ -36,6 +36,13 @@ QUEUE_MAX = 100_000
 # stopped acking) the frame goes on, counted ``released_by_timeout``, and no frame is held again
 # until the next ack
 HOLD_MAX_WALL_S = 2.0
+# lockstep: an IMU ack that says more IMU frames have left than have arrived waits for them
+# (``contracts.clock.Ack.frames``); when none arrives for this long (wall s) the missing ones
+# are taken as lost before this socket (a kernel drop, or sent before this process started),
+# counted ``frames_unseen``, and the count rebased.  A frame in the kernel's backlog arrives
+# within tens of ms at host load ~12; a wait costs the bench this long only once per loss
+FRAMES_WAIT_WALL_S = 0.5
+ARRIVALS_KEPT = 8192  # IMU frame arrivals remembered for that count (~3 s at 400 Hz)
 
 
 class LiveLoop:
@@ -56,6 +63,20 @@ class LiveLoop:
         self.gnss_sources = tuple(gnss_sources)
         self._through: dict[str, float] = {}
         self.can_enqueued = 0  # written by the CAN reader thread only
+        # IMU frames (by id) that arrived, against the count the IMU's newest ack says it sent
+        # (``_frames_short``); written by the CAN reader thread only
+        from archytas.contracts.imu_can import FRAME_IDS
+        self._imu_ids = frozenset(FRAME_IDS)
+        self.imu_frames_in = 0
+        self.imu_newest_in_s = -math.inf  # the newest stamp (GPS s) of those frames
+        # (stamp, imu_frames_in) of the recent arrivals: how many had arrived up to an ack's time
+        self._arrivals: deque[tuple[float, int]] = deque(maxlen=ARRIVALS_KEPT)
+        self._arrivals_lock = threading.Lock()  # appended by the reader, read by processing
+        self._ack_frames: int | None = None  # the newest IMU ack's count (its process's own)
+        self._ack_frames_gps_s = -math.inf  # ... and its time
+        self._frames_offset = 0  # IMU count - frames that can still arrive here
+        self._wait_since = 0.0  # wall time the wait for the current shortfall last progressed
+        self._wait_have = -1
         self.can_processed = 0  # written by the processing thread only
         self.bus = bus
         self.q: queue.Queue = queue.Queue(maxsize=queue_max)
@@ -87,15 +108,29 @@ class LiveLoop:
             except Exception:  # noqa: BLE001 -- a broken frame or a closing bus: keep reading
                 continue
             if msg is not None:
-                self.can_enqueued += 1  # before the queue: pending from now until processed
-                self.enqueue("can", msg)
+                self.arrive(msg)
+
+    def arrive(self, msg) -> None:
+        """A CAN frame taken off the bus (the reader thread): counted, then queued."""
+        self.can_enqueued += 1  # before the queue: pending from now until processed
+        if msg.arbitration_id in self._imu_ids:
+            self.imu_frames_in += 1
+            ts = msg.timestamp
+            if ts > self.imu_newest_in_s:
+                self.imu_newest_in_s = ts
+            with self._arrivals_lock:
+                self._arrivals.append((ts, self.imu_frames_in))
+        self.enqueue("can", msg)
 
     def can_pending(self) -> bool:
         """CAN frames not yet processed, other than those held for an ack (``_clock``): queued,
-        or still in the bus socket.  The IMU's ack can overtake its frames (Zenoh vs the CAN
-        reader thread); the IMU is judged against that clock only when nothing of it is pending,
-        so there is no allowance to tune."""
+        still in the bus socket, or sent by the IMU before its newest ack and not yet arrived
+        (``_frames_short``).  The IMU's ack can overtake its frames (Zenoh vs the kernel's
+        path for CAN and the reader thread); the IMU is judged against that clock only when
+        nothing of it is pending, so there is no allowance to tune."""
         if self.can_enqueued != self.can_processed + len(self._held):
+            return True
+        if self._frames_short():
             return True
         try:
             fd = self.bus.fileno()
@@ -147,7 +182,7 @@ class LiveLoop:
             self.last_can_wall = time.monotonic()
             self._held.append(payload)
         elif kind == "ack" and payload[0] == "imu_can":
-            self._imu_ack(payload[1])
+            self._imu_ack(payload[1], payload[2] if len(payload) > 2 else None)
         else:
             self._other(kind, payload)
         if self._held:
@@ -166,9 +201,71 @@ class LiveLoop:
     # clock that ticks MAVLink and the watchdog) waits (``_held``) for the ack of its time, so that
     # every ack before it has been applied.  What cannot be merged from the wires: a delayed
     # frame (stamped before an ack, sent after it) against the acks of its delay.
-    def _imu_ack(self, sim_t: float) -> None:
-        # the IMU emulator has sent every frame up to sim_t: the bench clock for the wire
-        # watchdog while the CAN stream is silent
+    def _frames_short(self) -> bool:
+        """The IMU's newest ack counts frames that have not arrived: wait for them.  They are
+        lost (counted ``frames_unseen``, the count rebased) once a frame stamped after that ack
+        has arrived (the IMU sends a frame at its sample time or later, after the acks before
+        it, and the CAN path keeps the order), or when none arrives for FRAMES_WAIT_WALL_S."""
+        sent = self._ack_frames
+        if sent is None:
+            return False
+        have = self.imu_frames_in
+        short = sent - self._frames_offset - have
+        if short <= 0:
+            self._wait_have = -1
+            return False
+        if self.imu_newest_in_s > self._ack_frames_gps_s:
+            self._settle_ack_frames()
+            return False
+        now = time.monotonic()
+        if self._wait_have < 0:
+            self.hold["waits_for_frames"] += 1
+        if have != self._wait_have:  # a new wait, or frames arrived: the wait starts again
+            self._wait_since, self._wait_have = now, have
+            return True
+        if now - self._wait_since < FRAMES_WAIT_WALL_S:
+            return True
+        self.hold["frames_unseen"] += short
+        self._frames_offset += short
+        self._wait_have = -1
+        return False
+
+    def _settle_ack_frames(self) -> None:
+        """A frame stamped after the newest ack has arrived: every frame sent before that ack
+        has arrived or is lost.  Those that arrived are the ones before the first frame stamped
+        after the ack (the later ones must not count against it); the rest are counted."""
+        t_ack, before = self._ack_frames_gps_s, self.imu_frames_in
+        with self._arrivals_lock:
+            if self._arrivals:  # all remembered ones after the ack: those before the oldest
+                before = self._arrivals[0][1] - 1
+            for ts, n in reversed(self._arrivals):
+                if ts <= t_ack:
+                    before = n
+                    break
+        lost = (self._ack_frames or 0) - self._frames_offset - before
+        if lost > 0:
+            self.hold["frames_unseen"] += lost
+            self._frames_offset += lost
+        self._wait_have = -1
+
+    def _count_ack_frames(self, sim_t: float, frames: int | None) -> None:
+        if frames is None:
+            return
+        if self._ack_frames is not None and self.imu_newest_in_s > self._ack_frames_gps_s:
+            self._settle_ack_frames()  # the previous ack's frames counted before the next's
+        last = self._ack_frames
+        if last is not None and frames < last:
+            # a new IMU process (restarted): its count begins again; what it sent before its
+            # first ack here cannot be told from frames in flight, so none is waited for
+            self._frames_offset = frames - self.imu_frames_in
+            self.hold["imu_count_restarts"] += 1
+        self._ack_frames = frames
+        self._ack_frames_gps_s = self.nc.start_gps_s + sim_t
+
+    def _imu_ack(self, sim_t: float, frames: int | None = None) -> None:
+        # the IMU emulator has sent every frame up to sim_t (``frames`` of them in all): the
+        # bench clock for the wire watchdog while the CAN stream is silent
+        self._count_ack_frames(sim_t, frames)
         if sim_t < 0.0:
             return
         self.imu_clock_s = max(self.imu_clock_s, sim_t)
@@ -246,7 +343,7 @@ class LiveLoop:
             else:
                 nc.on_rtcm(payload, sent_after)
         elif kind == "ack":
-            node, sim_t = payload
+            node, sim_t = payload[0], payload[1]
             if node == "imu_can":  # realtime mode: no IMU ack (the lockstep ones: _imu_ack)
                 return None
             if sim_t >= 0.0 and sim_t > self._through.get(node, -1.0):
@@ -337,7 +434,7 @@ class LiveNode:
             if node is None or a.node != node or not math.isfinite(a.sim_time_s):
                 self.acks_refused["identity" if a.node != node else "time"] += 1
                 return
-            loop.enqueue("ack", (node, a.sim_time_s))
+            loop.enqueue("ack", (node, a.sim_time_s, a.frames))
 
         def direct(cb):
             # zenoh-python runs a plain Python callback on a thread of its own per subscriber,

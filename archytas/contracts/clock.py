@@ -35,16 +35,33 @@ ENV_DOWN_UNTIL_SIM_S = "ARCHYTAS_DOWN_UNTIL_SIM_S"
 
 @dataclass(frozen=True)
 class Ack:
+    """``frames``: a node that sends on a device wire besides Zenoh (the IMU on CAN) says how
+    many frames it had put on that wire when it acked ``sim_time_s``, since the two transports
+    do not keep each other's order (measured: at host load ~12 the nav computer took IMU acks
+    0.2 s of bench time ahead of frames that were not yet readable on its socket; loopback
+    multicast passes the kernel's per-CPU backlog, which its softirq thread may drain late).  A
+    consumer applies the ack once it has taken that many frames (``nav_computer.live``).
+    Absent (None) for the other nodes."""
+
     node: str
     sim_time_s: float
+    frames: int | None = None
 
     def encode(self) -> bytes:
-        return json.dumps(asdict(self)).encode()
+        d: dict = {"node": self.node, "sim_time_s": self.sim_time_s}
+        if self.frames is not None:
+            d["frames"] = self.frames
+        return json.dumps(d).encode()
 
     @classmethod
     def decode(cls, payload: bytes) -> Ack:
+        """Raises ValueError / KeyError / TypeError on a malformed ack (the callers count it)."""
         d = json.loads(payload)
-        return cls(node=str(d["node"]), sim_time_s=float(d["sim_time_s"]))
+        frames = d.get("frames")
+        if frames is not None:
+            if isinstance(frames, bool) or not isinstance(frames, int) or frames < 0:
+                raise ValueError(f"ack frames must be a count >= 0, not {frames!r}")
+        return cls(node=str(d["node"]), sim_time_s=float(d["sim_time_s"]), frames=frames)
 
 
 @dataclass(frozen=True)

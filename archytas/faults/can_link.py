@@ -50,8 +50,14 @@ MAX_HELD = math.ceil(CAN_MAX_HOLD_S * MAX_IMU_RATE_HZ * FRAMES_PER_SAMPLE)
 class FaultyCanSender:
     def __init__(self, bus: Any, board: FaultBoard, rng: np.random.Generator,
                  max_held: int = MAX_HELD,
-                 max_babble_per_send: int = 256) -> None:
+                 max_babble_per_send: int = 256,
+                 count_ids: frozenset[int] = frozenset()) -> None:
         self.bus = bus
+        # frames put on the bus whose id is in ``count_ids`` (the device's own ids, whatever
+        # fault sent them: a delayed frame counts when it leaves): the count its lockstep acks
+        # carry (``contracts.clock.Ack.frames``), which a consumer counts the same way
+        self.count_ids = count_ids
+        self.id_frames_sent = 0
         self.board = board
         self.rng = rng
         self.max_held = max_held
@@ -139,12 +145,16 @@ class FaultyCanSender:
             self._loss_left = 0
             self._slow_epoch = None
             self._last_t = max(self._last_t, t_s)
-            send, errors = self.bus.send, 0
+            send, errors, ids, counted = self.bus.send, 0, self.count_ids, 0
             for m in msgs:
                 try:
                     send(m)
                 except can.CanError:
                     errors += 1
+                    continue
+                if m.arbitration_id in ids:
+                    counted += 1
+            self.id_frames_sent += counted
             st = self.stats
             st["offered"] += len(msgs)
             st["sent"] += len(msgs) - errors
@@ -181,6 +191,8 @@ class FaultyCanSender:
         try:
             self.bus.send(msg)
             self.stats["sent"] += 1
+            if msg.arbitration_id in self.count_ids:
+                self.id_frames_sent += 1
         except can.CanError:
             self.stats["send_error"] += 1
 

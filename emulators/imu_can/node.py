@@ -200,7 +200,8 @@ def main(ctx: NodeContext) -> int:
     session = open_client(ctx.zenoh_endpoint)
     board = FaultBoard(ctx.node, sc, session)
     applier = ImuFaultApplier(board, rng_for(sc, ctx.node, "imu_faults"))
-    sender = FaultyCanSender(bus, board, rng_for(sc, ctx.node, "can_link"))
+    sender = FaultyCanSender(bus, board, rng_for(sc, ctx.node, "can_link"),
+                             count_ids=frozenset(wire.FRAME_IDS))
     model = ImuModel(sc.imu.grade, sc.imu.rate_hz, imu_rng(sc.seed), vibration=Vibration())
     emitter = ImuEmitter(model, board=board, applier=applier)
     wall0 = time.monotonic()
@@ -227,7 +228,9 @@ def main(ctx: NodeContext) -> int:
     try:
         # the IMU's ack is the nav computer's clock while CAN is silent (bus-off): at 50 Hz, the
         # rate of its fastest MAVLink output, so that output keeps its rate through the silence
-        stats = run_truth_loop(session, ctx.node, ctx.lockstep, resume, ack_period_s=0.02)
+        # (each ack says how many IMU frames have left: the consumers apply it after them)
+        stats = run_truth_loop(session, ctx.node, ctx.lockstep, resume, ack_period_s=0.02,
+                               frames_sent=lambda: sender.id_frames_sent)
         sender.flush()
     finally:
         board.close()

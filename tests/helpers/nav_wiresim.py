@@ -316,7 +316,8 @@ def play_into_loop(loop, stream, on_chunk=None, chunk_s: float = 0.1) -> None:
     """Feed a ``LiveLoop`` the (bench time, order, wire, payload) events of ``stream`` in order,
     as its reader threads would: taken in chunks of ``chunk_s`` of bench time (the queue drained
     at each chunk's start, then ``on_chunk()``), CAN frames counted as the CAN reader counts
-    them, acks as the IMU emulator's; drained at the end and the held frames flushed."""
+    them (``LiveLoop.arrive``), acks as the IMU emulator's (an ack's payload: its sim time, or
+    (sim time, frames sent)); drained at the end and the held frames flushed."""
     chunk = 0
     for bench, _, wire, payload in stream:
         if int(bench / chunk_s) != chunk:
@@ -326,8 +327,12 @@ def play_into_loop(loop, stream, on_chunk=None, chunk_s: float = 0.1) -> None:
             if on_chunk is not None:
                 on_chunk()
         if wire == "can":
-            loop.can_enqueued += 1  # as the CAN reader thread counts it
-        loop.enqueue(wire, ("imu_can", payload) if wire == "ack" else payload)
+            loop.arrive(payload)
+        elif wire == "ack":
+            loop.enqueue("ack", ("imu_can", *payload) if isinstance(payload, tuple)
+                         else ("imu_can", payload))
+        else:
+            loop.enqueue(wire, payload)
     while loop.q.qsize():
         loop.step(timeout=0.0)
     loop.flush_held()
