@@ -808,7 +808,8 @@ if __name__ == "__main__":  # python -m tests.faults.test_bench_gnss_catalogue O
     out = Path(sys.argv[1])
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    bench(out, sys.argv[2], {"G": G_TIMELINE, "L": L_TIMELINE}[sys.argv[2]])
+    bench(out, sys.argv[2], {"G": G_TIMELINE, "L": L_TIMELINE}[sys.argv[2]],
+          correction_latency_s=G_LATENCY_S if sys.argv[2] == "G" else None)  # as the fixture
     print(f"wall {time.monotonic() - t0:.1f} s")
 
 
