@@ -150,6 +150,8 @@ EST_RANGES: dict[str, ParamRange] = {
     "gnss_reset_after_s": ParamRange(0.1, 600.0, "at least one 10 Hz epoch interval"),
     "trend_window": ParamRange(2.0, 100.0, "a trend needs two epochs (one is the one-epoch "
                                "test)"),
+    "trend_p_false_alarm": ParamRange(1e-12, 0.5, "a probability in (0, 1): 0 makes the "
+                                      "chi-square threshold infinite"),
     "flag_hold_s": ParamRange(0.0, 60.0, "hold time >= 0"),
     "use_doppler": ParamRange(0.0, 1.0, "boolean"),
     "doppler_sigma_mps": ParamRange(1e-3, 10.0, "a range-rate 1-sigma: 0 gives an infinite "

@@ -49,6 +49,15 @@ class EstimatorConfig:
     gnss_reset_after_s: float = 5.0  # GNSS/INS position disagreement this long -> reset to GNSS
     # (PX4 EKF2: GPS fusion timeout, then reset to GPS; the spoofer's weak point, by design)
     trend_window: int = 5  # epochs of the INS-vs-GNSS innovation trend (spoofing) test
+    # its false-alarm probability per window, set from a continuity budget and not the RAIM's
+    # 1e-4: ICAO Annex 10 allows 8e-6 continuity loss per 15 s of an LPV-200 approach for the
+    # whole system, so one detector gets ~1e-6.  Its statistic is chi-square only for white
+    # innovations; the ranges' correlated errors (multipath over minutes) fatten its tail: at
+    # 1e-4 (threshold 21.1) it alarmed 4 s on seed 19 of the 20-seed approach campaign (T 21.9,
+    # a correlated north error; 5,200 windows, 0.5 alarms expected at 1e-4 even if white).  At
+    # 1e-6 (30.7) the catalogue's 0.5 m/s spoofer is seen 5 s after its onset instead of 4 s
+    # (replayed run G: T 27.1 at +4 s, 45.4 at +5 s)
+    trend_p_false_alarm: float = 1e-6
     flag_hold_s: float = 3.0  # one-off events (clock reset, reset to GNSS) stay flagged this long
     # Doppler (pseudorange-rate) velocity fusion (EKF): the snapshot velocity fix of the range
     # rates (drift a nuisance), 1-sigma per range rate (u-blox M8 0.05-0.1 Hz ~ 0.01-0.02 m/s,

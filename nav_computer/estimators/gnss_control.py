@@ -404,7 +404,7 @@ class GnssControl:
             self.trend.clear()
             return
         c = prior_cov4[:3, :3] + pc.fix_cov[:3, :3]
-        if self.trend.add(pc.dx[:3], c) > chi2_threshold(3, self.cfg.raim_p_false_alarm):
+        if self.trend.add(pc.dx[:3], c) > chi2_threshold(3, self.cfg.trend_p_false_alarm):
             if not self._recent(self.last_trend_alarm_t_s, t_s):
                 self.trend_alarms += 1
             self.last_trend_alarm_t_s = t_s
