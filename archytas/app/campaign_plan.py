@@ -342,7 +342,6 @@ def build_plan(scenario: str, runs: int | None = None, overrides: dict[str, Any]
             base = int(base)
         except (TypeError, ValueError):
             raise ConfigError(f"seed = {base!r} must be a non-negative integer") from None
-    ov.setdefault("mode", "fast")
     path = scenario_path(scenario)
     try:
         raw0 = tomllib.loads(path.read_text())
@@ -354,6 +353,10 @@ def build_plan(scenario: str, runs: int | None = None, overrides: dict[str, Any]
     seeds = _seeds(sweep, runs, base, sc0.seed)
     fixed = sweep.get("set") or {}
     params_list, swept = _cell_params(sweep)
+    if "mode" not in fixed and not any("mode" in p for p in params_list):
+        # fast (lockstep) unless the campaign says otherwise: ``--set mode=realtime`` measures
+        # realtime runs (the worker no longer forces fast over it)
+        ov.setdefault("mode", "fast")
     if len(params_list) * len(seeds) > MAX_TASKS:
         raise ConfigError(f"{len(params_list)} cells x {len(seeds)} seeds is more than "
                           f"{MAX_TASKS} runs")

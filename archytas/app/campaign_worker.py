@@ -268,6 +268,14 @@ def _write_cell(out: Path, task: Task) -> Path:
     return path
 
 
+def _cell_mode(task: Task) -> str:
+    """The cell's mode (fast unless the campaign set it: ``build_plan``), given to the launcher,
+    which would otherwise run fast whatever the cell's file says."""
+    import tomllib
+
+    return str(tomllib.loads(task.cell.scenario_toml).get("mode", "fast"))
+
+
 def run_task(task: Task, out_dir: str) -> dict:
     """Run one seed of one cell (the Dask task).  Raises when the run fails, so Dask retries
     it; returns ``{"row", "extras", ...}`` (also written to ``RUN/campaign_result.json``)."""
@@ -288,7 +296,8 @@ def run_task(task: Task, out_dir: str) -> dict:
     t0 = time.monotonic()
     with PortLease(task.index) as ports:
         report = launcher.run(str(cell_path), out_dir=run_dir,
-                              overrides={"seed": task.seed, "mode": "fast"}, progress=False,
+                              overrides={"seed": task.seed, "mode": _cell_mode(task)},
+                              progress=False,
                               zenoh_port=ports.zenoh_port, can_channel=ports.can_channel,
                               mavlink_port=ports.mavlink_port, dashboard_port=0)
     wall = time.monotonic() - t0

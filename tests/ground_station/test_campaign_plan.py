@@ -37,6 +37,24 @@ def test_grid_cells_times_seeds_and_values_reach_the_scenario():
     assert len({t.run_name for t in plan.tasks}) == 12  # one run folder per cell and seed
 
 
+def test_mode_fast_by_default_and_realtime_when_the_campaign_sets_it():
+    """GIVEN a campaign of a scenario, WHEN it says nothing of the mode THEN its runs are fast
+    (lockstep); WHEN it sets ``mode=realtime`` (or sweeps it) THEN the cell's scenario and what
+    the worker hands the launcher say realtime (it was silently fast before: session 9)."""
+    from archytas.app.campaign_worker import _cell_mode
+
+    plan = build_plan("half-doublet", 1, {}, sweep_from_args([], [], [], None, None))
+    assert [_cell_scenario(c).mode for c in plan.cells] == ["fast"]
+    assert _cell_mode(plan.tasks[0]) == "fast"
+    plan = build_plan("half-doublet", 2, {}, sweep_from_args(["mode=realtime"], [], [], None,
+                                                             None))
+    assert [_cell_scenario(c).mode for c in plan.cells] == ["realtime"]
+    assert {_cell_mode(t) for t in plan.tasks} == {"realtime"}
+    plan = build_plan("half-doublet", 1, {}, sweep_from_args([], ["mode=fast,realtime"], [],
+                                                             None, None))
+    assert sorted(_cell_mode(t) for t in plan.tasks) == ["fast", "realtime"]
+
+
 def test_random_sample_is_seeded_and_within_its_range():
     sw = {"set": {"faults": tomllib.loads(f"v = {RAMP}")["v"]},
           "random": {"faults.0.start_s": {"uniform": [1.0, 3.0]},
