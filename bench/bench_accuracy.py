@@ -3,6 +3,11 @@ seeds of `approach` (modern) and of the half-doublet (thesis-1994), whole bench 
 
     python bench/bench_accuracy.py                 # 20 seeds each (about 25 min on 2 cores)
     python bench/bench_accuracy.py --runs 4        # a quick look
+    python bench/bench_accuracy.py --only approach-realtime --realtime 2   # realtime runs
+
+``--realtime N``: N runs of `approach` (modern, seeds 11..) in realtime mode, one at a time
+(a realtime bench takes ~0.75 of the 2 cores; two at once starve each other's timing), 4.4 min
+each; kept in accuracy.json when not rerun.
 
 Per estimator it reports: H95/V95 of seed 7 and the median and worst over seeds (3 NM to
 touchdown on the approach, the whole evaluation window on the half-doublet), the Monte Carlo
@@ -52,9 +57,11 @@ def _alarms(run_dir: Path) -> tuple[list[str], list[str]]:
     return alarms, avail
 
 
-def _campaign(scenario: str, runs: int, jobs: int, seed: int, profile: str, out: Path) -> dict:
+def _campaign(scenario: str, runs: int, jobs: int, seed: int, profile: str, out: Path,
+              mode: str = "fast") -> dict:
     camp = run_campaign(scenario, runs, out, jobs, {"seed": seed, "gnss.profile": profile},
-                        progress=True)
+                        progress=True,
+                        sweep={"set": {"mode": mode}} if mode != "fast" else None)
     per_run = []
     for r in camp["results"]:
         if not r["ok"]:
@@ -65,6 +72,7 @@ def _campaign(scenario: str, runs: int, jobs: int, seed: int, profile: str, out:
         alarms, avail = _alarms(d)
         per_run.append({
             "seed": r["seed"],
+            "wall_s": rep.get("wall_s"),
             "alarms": alarms,
             "availability_alarms": avail,
             "estimators": {n: {
@@ -75,7 +83,8 @@ def _campaign(scenario: str, runs: int, jobs: int, seed: int, profile: str, out:
                 "integrity": e.get("integrity"),
             } for n, e in nav.items() if e.get("samples")},
         })
-    return {"scenario": scenario, "profile": profile, "runs": runs, "seeds": camp["seeds"],
+    return {"scenario": scenario, "profile": profile, "mode": mode, "runs": runs,
+            "seeds": camp["seeds"],
             "failed": camp["failed"], "failures": camp["failures"], "wall_s": camp["wall_s"],
             "anees": {n: a.get("nees") for n, a in camp["estimators"].items()},
             "per_run": per_run}
@@ -131,8 +140,13 @@ def _markdown(res: dict) -> str:
     L = ["# Accuracy and consistency (bench/bench_accuracy.py)", ""]
     for _key, c in res.items():
         s = c["summary"]
-        L += [f"## {c['scenario']} ({c['profile']}), {len(c['per_run'])} of {c['runs']} seeds "
-              f"({c['seeds'][0]}..{c['seeds'][-1]}), wall {c['wall_s']:.0f} s", "",
+        L += [f"## {c['scenario']} ({c['profile']}"
+              + (f", {c['mode']} mode" if c.get("mode", "fast") != "fast" else "")
+              + f"), {len(c['per_run'])} of {c['runs']} seeds "
+              f"({c['seeds'][0]}..{c['seeds'][-1]}), wall {c['wall_s']:.0f} s"
+              + (f" (a run's median {statistics.median(w):.0f} s)"
+                 if (w := [r["wall_s"] for r in c["per_run"] if r.get("wall_s")]) else ""),
+              "",
               f"| estimator | H95 seed {int(c['seeds'][0])} [m] "
               f"| V95 seed {int(c['seeds'][0])} [m] | H95 median / worst [m] | "
               "V95 median / worst [m] | ANEES (95 % bounds) | in 3σ, worst axis of the worst run | "
@@ -190,21 +204,29 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", type=Path, default=OUT)
-    p.add_argument("--only", choices=("approach", "half-doublet"), default=None)
+    p.add_argument("--only", choices=("approach", "half-doublet", "approach-realtime"),
+                   default=None)
+    p.add_argument("--realtime", type=int, default=0,
+                   help="runs of approach in realtime mode, one at a time (default: none)")
     a = p.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     work = a.out / "accuracy-runs"
-    plan = [("approach", 7, "modern"), ("half-doublet", 1994, "thesis-1994")]
+    # (key, scenario, base seed, profile, mode, runs, jobs)
+    plan = [("approach", "approach", 7, "modern", "fast", a.runs, a.jobs),
+            ("half-doublet", "half-doublet", 1994, "thesis-1994", "fast", a.runs, a.jobs),
+            ("approach-realtime", "approach", 11, "modern", "realtime", a.realtime, 1)]
     res = {}
-    if a.only and (a.out / "accuracy.json").exists():  # the other scenario's figures are kept
+    if (a.out / "accuracy.json").exists():  # what is not rerun is kept
+        rerun = {k for k, *_ in plan if (a.only is None or k == a.only)}
+        rerun = {k for k in rerun if k != "approach-realtime" or a.realtime > 0}
         res = {k: v for k, v in json.loads((a.out / "accuracy.json").read_text()).items()
-               if not k.startswith(f"{a.only}/")}
-    for scen, seed, prof in plan:
-        if a.only and scen != a.only:
+               if k.split("/")[0] not in rerun}
+    for key, scen, seed, prof, mode, runs, jobs in plan:
+        if (a.only and key != a.only) or runs <= 0:
             continue
-        c = _campaign(scen, a.runs, a.jobs, seed, prof, work / f"{scen}-{prof}")
+        c = _campaign(scen, runs, jobs, seed, prof, work / f"{key}-{prof}", mode)
         c["summary"] = _summary(c)
-        res[f"{scen}/{prof}"] = c
+        res[f"{key}/{prof}"] = c
     (a.out / "accuracy.json").write_text(json.dumps(res, indent=2, default=float))
     md = _markdown(res)
     (a.out / "accuracy.md").write_text(md)
