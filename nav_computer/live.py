@@ -43,6 +43,7 @@ HOLD_MAX_WALL_S = 2.0
 # within tens of ms at host load ~12; a wait costs the bench this long only once per loss
 FRAMES_WAIT_WALL_S = 0.5
 ARRIVALS_KEPT = 8192  # IMU frame arrivals remembered for that count (~3 s at 400 Hz)
+STAMP_SLACK_S = 30 * 86400.0  # a frame stamp this far from the scenario's start is off its clock
 
 
 class LiveLoop:
@@ -72,6 +73,10 @@ class LiveLoop:
         # (stamp, imu_frames_in) of the recent arrivals: how many had arrived up to an ack's time
         self._arrivals: deque[tuple[float, int]] = deque(maxlen=ARRIVALS_KEPT)
         self._arrivals_lock = threading.Lock()  # appended by the reader, read by processing
+        # stamps on the bench clock only: on SocketCAN a frame before the first IMU_TIME carries
+        # the kernel's wall-clock stamp (BenchSocketcanBus), ~10 years off GPS time
+        self._stamp_lo_s = nc.start_gps_s - STAMP_SLACK_S
+        self._stamp_hi_s = nc.start_gps_s + STAMP_SLACK_S
         self._ack_frames: int | None = None  # the newest IMU ack's count (its process's own)
         self._ack_frames_gps_s = -math.inf  # ... and its time
         self._frames_offset = 0  # IMU count - frames that can still arrive here
@@ -116,10 +121,11 @@ class LiveLoop:
         if msg.arbitration_id in self._imu_ids:
             self.imu_frames_in += 1
             ts = msg.timestamp
-            if ts > self.imu_newest_in_s:
-                self.imu_newest_in_s = ts
-            with self._arrivals_lock:
-                self._arrivals.append((ts, self.imu_frames_in))
+            if self._stamp_lo_s < ts < self._stamp_hi_s:
+                if ts > self.imu_newest_in_s:
+                    self.imu_newest_in_s = ts
+                with self._arrivals_lock:
+                    self._arrivals.append((ts, self.imu_frames_in))
         self.enqueue("can", msg)
 
     def can_pending(self) -> bool:

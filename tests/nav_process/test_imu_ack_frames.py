@@ -31,8 +31,10 @@ HELD_FROM_S, HELD_TO_S = 1.2, 1.5  # sim s: frames of these samples wait in "the
 DURATION_S = 2.5
 
 
-def _run(tmp_path, *, counts: bool, drop: bool = False):
-    """The IMU events and the loop's merge counters; ``drop``: the held frames never arrive."""
+def _run(tmp_path, *, counts: bool, drop: bool = False, wall_stamped: int = 0):
+    """The IMU events and the loop's merge counters; ``drop``: the held frames never arrive;
+    ``wall_stamped``: that many first frames carry a wall-clock stamp (SocketCAN's kernel stamp
+    before the first IMU_TIME, ``BenchSocketcanBus``)."""
     sc = scenario()
     pl = TangentPlane(sc.origin.lat_rad, sc.origin.lon_rad, sc.origin.alt_m)
     nc = NavComputer(sc, "fake", tmp_path, estimator=FakeEstimator(pl.origin_ecef_m, pl.r_enu_ecef),
@@ -50,6 +52,8 @@ def _run(tmp_path, *, counts: bool, drop: bool = False):
             stream.append((rel, 0, wire, payload))
             continue
         sent += 1
+        if sent <= wall_stamped:
+            payload.timestamp = 1.7e9 + rel  # Unix time: ~10 years off GPS seconds
         if HELD_FROM_S <= rel < HELD_TO_S:
             held.append(payload)
             continue
@@ -78,6 +82,15 @@ def test_acks_with_frame_counts_wait_for_frames_behind_them(tmp_path, monkeypatc
     # every sample taken, the 0.3 s held among them (7 frames a sample, imu_can.dbc)
     assert samples == round(DURATION_S * 200)
     assert n_held % 7 == 0 and 59 <= n_held // 7 <= 60, n_held
+
+
+def test_a_wall_clock_stamp_before_the_first_imu_time_does_not_end_the_waits(tmp_path,
+                                                                             monkeypatch):
+    """Frames stamped off the bench clock (the kernel's Unix-time stamp of the frames before the
+    first IMU_TIME on SocketCAN) are counted but never taken for "a frame after the ack"."""
+    monkeypatch.setattr(live, "FRAMES_WAIT_WALL_S", 3600.0)
+    events, hold, _, _ = _run(tmp_path, counts=True, wall_stamped=3)
+    assert events == [] and hold.get("frames_unseen", 0) == 0, (events, hold)
 
 
 def test_acks_without_counts_overtake_the_frames_imu_lost(tmp_path):
