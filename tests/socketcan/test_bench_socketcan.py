@@ -440,12 +440,12 @@ def test_link_down_up_mid_run_flagged_counted_and_recovered(flap_run):
         assert line["kernel_drops"] == 0
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "the nav computer flags IMU lost 0.24-0.475 s after the last sample in the vcan-uml guest "
-    "(six runs), not within its 0.2 s watchdog; its clock is the IMU's lockstep ack and the IMU "
-    "may lead the nav computer by up to the lockstep window; cause not established (closing the "
-    "reader thread's recvmsg-to-queue window in nav_computer/node.py LiveLoop did not change it)"))
 def test_link_down_flagged_within_the_watchdog_time(flap_run):
+    """GIVEN vcan0 taken down mid-run THEN "IMU lost" 0.2-0.3 s after the last sample.  Late
+    (0.24-0.475 s) while the IMU's acks, the nav computer's clock, could overtake its frames: the
+    last sample's arrival was then judged on a clock already ahead of it.  Since the acks carry
+    the IMU's frame count (nav_computer.live): 0.205-0.21 s in five guest runs
+    (docs/socketcan.md)."""
     _, _, last_s, _, lost, _ = flap_run
     assert lost, "no IMU lost flag"
     alert_s = lost[0]["gps_s"] - last_s
