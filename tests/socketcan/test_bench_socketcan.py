@@ -444,7 +444,7 @@ def test_link_down_flagged_within_the_watchdog_time(flap_run):
     """GIVEN vcan0 taken down mid-run THEN "IMU lost" 0.2-0.3 s after the last sample.  Late
     (0.24-0.475 s) while the IMU's acks, the nav computer's clock, could overtake its frames: the
     last sample's arrival was then judged on a clock already ahead of it.  Since the acks carry
-    the IMU's frame count (nav_computer.live): 0.205-0.21 s in five guest runs
+    the IMU's frame count (nav_computer.live): 0.205-0.21 s in four guest runs
     (docs/socketcan.md)."""
     _, _, last_s, _, lost, _ = flap_run
     assert lost, "no IMU lost flag"
