@@ -336,3 +336,20 @@ def play_into_loop(loop, stream, on_chunk=None, chunk_s: float = 0.1) -> None:
     while loop.q.qsize():
         loop.step(timeout=0.0)
     loop.flush_held()
+
+
+def lockstep_fake_loop(run_dir: Path):
+    """(scenario, NavComputer with a ``FakeEstimator``, lockstep ``LiveLoop`` on no bus) for the
+    IMU-clock tests; the GNSS sources already acked far ahead (their horizon out of the way)."""
+    from nav_computer.core import NavComputer
+    from nav_computer.live import LiveLoop
+    from nav_computer.output import TangentPlane
+
+    sc = scenario()
+    pl = TangentPlane(sc.origin.lat_rad, sc.origin.lon_rad, sc.origin.alt_m)
+    nc = NavComputer(sc, "fake", run_dir, estimator=FakeEstimator(pl.origin_ecef_m, pl.r_enu_ecef),
+                     mavlink_endpoints=[], mavlink_allow_unsigned=True)
+    loop = LiveLoop(nc, object(), gnss_sources=("gps_receiver", "reference_station"))
+    for src in ("gps_receiver", "reference_station"):
+        loop.enqueue("ack", (src, 1e6))
+    return sc, nc, loop

@@ -20,11 +20,8 @@ import pytest
 
 from archytas.contracts.clock import Ack
 from nav_computer import live
-from nav_computer.core import NavComputer
-from nav_computer.live import LiveLoop
-from nav_computer.output import TangentPlane
 from nav_computer.watchdog import IMU_LOST_AFTER_S
-from tests.helpers.nav_wiresim import FakeEstimator, WireSim, play_into_loop, scenario
+from tests.helpers.nav_wiresim import WireSim, lockstep_fake_loop, play_into_loop
 
 ACK_PERIOD_S = 0.02  # the IMU node's ack period (emulators/imu_can/node.py)
 HELD_FROM_S, HELD_TO_S = 1.2, 1.5  # sim s: frames of these samples wait in "the kernel"
@@ -35,11 +32,7 @@ def _run(tmp_path, *, counts: bool, drop: bool = False, wall_stamped: int = 0):
     """The IMU events and the loop's merge counters; ``drop``: the held frames never arrive;
     ``wall_stamped``: that many first frames carry a wall-clock stamp (SocketCAN's kernel stamp
     before the first IMU_TIME, ``BenchSocketcanBus``)."""
-    sc = scenario()
-    pl = TangentPlane(sc.origin.lat_rad, sc.origin.lon_rad, sc.origin.alt_m)
-    nc = NavComputer(sc, "fake", tmp_path, estimator=FakeEstimator(pl.origin_ecef_m, pl.r_enu_ecef),
-                     mavlink_endpoints=[], mavlink_allow_unsigned=True)
-    loop = LiveLoop(nc, object(), gnss_sources=("gps_receiver", "reference_station"))
+    sc, nc, loop = lockstep_fake_loop(tmp_path)
     sim = WireSim(sc)
     stream, sent, held = [], 0, []
     next_ack = ACK_PERIOD_S
@@ -62,8 +55,6 @@ def _run(tmp_path, *, counts: bool, drop: bool = False, wall_stamped: int = 0):
                 stream.extend((rel, 0, "can", m) for m in held)
             n_held, held = len(held), []
         stream.append((rel, 0, wire, payload))
-    for src in ("gps_receiver", "reference_station"):  # the GNSS horizon out of the way
-        loop.enqueue("ack", (src, 1e6))
     try:
         play_into_loop(loop, stream)
         events = [(round(e["gps_s"] - sim.t0, 3), e["text"]) for e in nc.events

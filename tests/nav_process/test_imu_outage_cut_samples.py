@@ -29,10 +29,15 @@ import pytest
 
 from archytas.bus.can_bus import SampleClock
 from nav_computer.core import NavComputer
-from nav_computer.live import LiveLoop
 from nav_computer.output import TangentPlane
 from nav_computer.watchdog import IMU_LOST_AFTER_S
-from tests.helpers.nav_wiresim import FakeEstimator, WireSim, play_into_loop, scenario
+from tests.helpers.nav_wiresim import (
+    FakeEstimator,
+    WireSim,
+    lockstep_fake_loop,
+    play_into_loop,
+    scenario,
+)
 
 RATE_HZ = 200
 ACK_PERIOD_S = 0.02  # the IMU node's ack period (emulators/imu_can/node.py)
@@ -96,11 +101,7 @@ def test_outage_inside_samples_through_the_live_loop_flags_lost_once(tmp_path):
     LiveLoop, the IMU's acks late by up to 0.3 s in seeded draws (the bench's Zenoh-vs-CAN
     order), the frames stamped with the newest IMU_TIME received (``SampleClock``, as
     ``BenchSocketcanBus`` does): one "IMU lost", one "IMU regained" at the first whole sample."""
-    sc = scenario()
-    pl = TangentPlane(sc.origin.lat_rad, sc.origin.lon_rad, sc.origin.alt_m)
-    nc = NavComputer(sc, "fake", tmp_path, estimator=FakeEstimator(pl.origin_ecef_m, pl.r_enu_ecef),
-                     mavlink_endpoints=[], mavlink_allow_unsigned=True)
-    loop = LiveLoop(nc, object(), gnss_sources=("gps_receiver", "reference_station"))
+    sc, nc, loop = lockstep_fake_loop(tmp_path)
     sim = WireSim(sc)
     outage = 640  # 3.2 s: 40 counter periods (the long outage of the failed CI run)
     k_down, k_up = round(DOWN_S * RATE_HZ), round(DOWN_S * RATE_HZ) + outage
@@ -123,8 +124,6 @@ def test_outage_inside_samples_through_the_live_loop_flags_lost_once(tmp_path):
         prev = max(prev, k * ACK_PERIOD_S + float(rng.uniform(0.0, 0.3)))
         stream.append((prev, 1, "ack", k * ACK_PERIOD_S))
     stream.sort(key=lambda e: (e[0], e[1]))
-    for src in ("gps_receiver", "reference_station"):  # the GNSS horizon out of the way
-        loop.enqueue("ack", (src, 1e6))
     try:
         play_into_loop(loop, stream)  # taken in chunks of 0.1 s of bench time
         events = [(round(e["gps_s"] - sim.t0, 3), e["text"]) for e in nc.events
