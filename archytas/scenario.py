@@ -136,7 +136,7 @@ class Gnss:
     profile: str = "modern"
     rate_hz: float = 1.0
     elevation_mask_deg: float = 5.0
-    constellation: str = "nominal-24"  # or a path to a YUMA almanac / RINEX nav file
+    constellation: str = "nominal-24"  # "seed-appendix-a", or a YUMA almanac / RINEX nav file
     # reference station -> aircraft: RTCM leaves this long after its epoch (processing + datalink)
     correction_latency_s: float = 1.0
 
@@ -340,7 +340,7 @@ def _strings(v, key):
     return tuple(v)
 
 
-NOMINAL_CONSTELLATIONS = ("nominal-24", "nominal", "")
+NOMINAL_CONSTELLATIONS = ("nominal-24", "nominal", "", "seed-appendix-a")
 
 
 def _constellation_path(value: Any, source: str) -> str:
@@ -358,8 +358,9 @@ def _constellation_path(value: Any, source: str) -> str:
         p = base / p
     p = p.resolve()
     if not p.is_file():
-        raise ConfigError(f"gnss.constellation = {value!r}: no such file ({p}); use "
-                          f"{NOMINAL_CONSTELLATIONS[0]!r} or a YUMA almanac / RINEX nav file")
+        names = f"{NOMINAL_CONSTELLATIONS[0]!r}, {NOMINAL_CONSTELLATIONS[-1]!r}"
+        raise ConfigError(f"gnss.constellation = {value!r}: no such file ({p}); use {names} "
+                          "or a YUMA almanac / RINEX nav file")
     return str(p)
 
 

@@ -101,13 +101,14 @@ def _print_summary(report: dict) -> None:
     if table:
         print(table)
     elif nav:
-        print(f"{'estimator':<14}{'mean E/N/U (m)':<28}{'std E/N/U (m)':<28}"
+        w = max([len("estimator"), *map(len, nav)]) + 2
+        print(f"{'estimator':<{w}}{'mean E/N/U (m)':<28}{'std E/N/U (m)':<28}"
               f"{'H95 (m)':>9}{'V95 (m)':>9}")
         for name, r in nav.items():
             pe = r.get("position_error_enu_m", {})
             mean = "/".join(f"{x:.2f}" for x in pe.get("mean", []))
             std = "/".join(f"{x:.2f}" for x in pe.get("std", []))
-            print(f"{name:<14}{mean:<28}{std:<28}{r.get('horizontal_95_m', float('nan')):>9.2f}"
+            print(f"{name:<{w}}{mean:<28}{std:<28}{r.get('horizontal_95_m', float('nan')):>9.2f}"
                   f"{r.get('vertical_95_m', float('nan')):>9.2f}")
     run_dir = Path(report.get("run_dir", "."))
     rep = run_dir / "report.md"

@@ -33,8 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
-from archytas.frames import GM_M3PS2, OMEGA_E_DOT_RADPS
+from archytas.frames import GM_M3PS2, OMEGA_E_DOT_RADPS, ecef_to_enu_matrix, geodetic_to_ecef
 from archytas.gnss.ephemeris import SECONDS_PER_WEEK, Ephemeris, EphemerisSet
+from archytas.gnss.seed_sky import SEED_ORIGIN_DEG, SEED_SKY_PRNS, seed_sky_enu
 from archytas.gpstime import GPS_EPOCH_UTC, GPSTime
 
 # SPS PS 2001 Table 3-1: slot -> (RAAN deg, argument of latitude deg)
@@ -78,6 +79,13 @@ def rereference(eph: Ephemeris, week: int, toe_s: float) -> Ephemeris:
     )
 
 
+def nominal_clock(prn: int) -> tuple[float, float, float]:
+    """A PRN's fixed, plausible af0 (s), af1 (s/s) and TGD (s), independent of the scenario seed."""
+    rng = np.random.default_rng([0x6E0C, prn])
+    return (float(rng.uniform(-3e-4, 3e-4)), float(rng.uniform(-5e-12, 5e-12)),
+            float(rng.uniform(-1e-8, 1e-8)))
+
+
 def nominal_reference_ephemerides(clock_ref_gps_s: float | None = None) -> list[Ephemeris]:
     """The 24 slots as (unquantized) ephemerides at the SPS PS defined epoch (1 July 1993)."""
     t0 = GPSTime.from_utc(NOMINAL_EPOCH_UTC)
@@ -91,10 +99,7 @@ def nominal_reference_ephemerides(clock_ref_gps_s: float | None = None) -> list[
     for k, (_slot, raan_deg, arglat_deg) in enumerate(NOMINAL_SLOTS):
         prn = k + 1
         lan0 = math.radians(raan_deg - NOMINAL_GHA_DEG)  # Earth-fixed node longitude at t0
-        rng = np.random.default_rng([0x6E0C, prn])
-        af0 = float(rng.uniform(-3e-4, 3e-4))
-        af1 = float(rng.uniform(-5e-12, 5e-12))
-        tgd = float(rng.uniform(-1e-8, 1e-8))
+        af0, af1, tgd = nominal_clock(prn)
         out.append(Ephemeris(
             prn=prn, week=t0.week, toe_s=t0.tow_s, toc_s=t0.tow_s,
             sqrt_a_sqrtm=math.sqrt(a), e=0.0, i0_rad=inc,
@@ -106,11 +111,65 @@ def nominal_reference_ephemerides(clock_ref_gps_s: float | None = None) -> list[
     return out
 
 
+# the seed's sky (archytas.gnss.seed_sky): where a line of sight meets the orbit sphere above 55 deg
+# of latitude, the satellite's orbit is inclined this much more than that latitude
+SEED_SKY_INC_MARGIN_DEG = 0.5
+
+
+def _point_on_orbit_sphere(rx_ecef: np.ndarray, u_ecef: np.ndarray, a_m: float) -> np.ndarray:
+    """Where the ray rx + rho u (rho > 0) meets the sphere |p| = a."""
+    b = float(rx_ecef @ u_ecef)
+    rho = -b + math.sqrt(b * b - float(rx_ecef @ rx_ecef) + a_m * a_m)
+    return rx_ecef + rho * u_ecef
+
+
+def seed_sky_ephemerides(epoch_gps_s: float) -> list[Ephemeris]:
+    """Six circular Keplerian ephemerides (unquantized, toe at the epoch's even hour) whose
+    satellites are on the seed's Appendix A lines of sight from its origin at ``epoch_gps_s``.
+
+    IS-GPS-200 Table 20-IV with e = 0, omega = 0, delta_n = 0: u = M,
+    (x', y') = r (cos u, sin u), Omega_k = Omega0 + (OmegaDot - omega_e) t_k - omega_e toe,
+    z = y' sin i.  Solved for M0 and Omega0 given the satellite's ECEF position p:
+    sin u = z / (r sin i) (the ascending branch, cos u >= 0), Omega_k = atan2(y, x) -
+    atan2(y' cos i, x')."""
+    lat = math.radians(SEED_ORIGIN_DEG[0])
+    lon = math.radians(SEED_ORIGIN_DEG[1])
+    rx = geodetic_to_ecef(lat, lon, 0.0)
+    enu_to_ecef = ecef_to_enu_matrix(lat, lon).T
+    ep = GPSTime.from_seconds(float(epoch_gps_s))
+    toe = math.floor(ep.tow_s / EPHEMERIS_PERIOD_S) * EPHEMERIS_PERIOD_S
+    tk = ep.tow_s - toe
+    a = NOMINAL_A_M
+    n0 = math.sqrt(GM_M3PS2 / a**3)
+    out = []
+    for k, u_enu in enumerate(seed_sky_enu()):
+        prn = SEED_SKY_PRNS[k]
+        p = _point_on_orbit_sphere(rx, enu_to_ecef @ u_enu, a)
+        lat_geoc = math.asin(p[2] / a)
+        inc = math.radians(max(NOMINAL_INC_DEG, math.degrees(abs(lat_geoc)) + SEED_SKY_INC_MARGIN_DEG))
+        u = math.asin(max(-1.0, min(1.0, p[2] / (a * math.sin(inc)))))
+        xp, yp = a * math.cos(u), a * math.sin(u)
+        om_k = math.atan2(p[1], p[0]) - math.atan2(yp * math.cos(inc), xp)
+        # J2 nodal regression of a circular orbit, as the nominal constellation's
+        om_dot = -1.5 * n0 * J2 * (EARTH_RADIUS_M / a) ** 2 * math.cos(inc)
+        om0 = om_k - (om_dot - OMEGA_E_DOT_RADPS) * tk + OMEGA_E_DOT_RADPS * toe
+        m0 = u - n0 * tk
+        af0, af1, tgd = nominal_clock(prn)  # the nominal constellation's plausible clocks
+        out.append(Ephemeris(
+            prn=prn, week=ep.week, toe_s=toe, toc_s=toe, sqrt_a_sqrtm=math.sqrt(a), e=0.0,
+            i0_rad=inc, omega0_rad=_wrap_pi(om0), omega_rad=0.0, m0_rad=_wrap_pi(m0),
+            omega_dot_radps=om_dot, af0_s=af0, af1_sps=af1, tgd_s=tgd,
+        ))
+    return out
+
+
+
 class Constellation:
     """The space segment for one scenario: per PRN, the true orbit/clock the receivers range to
     (``truth_set``) and the broadcast ephemeris the navigation message carries (``broadcast``).
 
-    ``kind``: "nominal-24" (default), or a path to a YUMA almanac (``.alm``/``.yuma``/``.txt``
+    ``kind``: "nominal-24" (default), "seed-appendix-a" (the seed's six-satellite sky over its
+    origin at the epoch, ``archytas.gnss.seed_sky``), or a path to a YUMA almanac (``.alm``/``.yuma``/``.txt``
     containing "ID:") or a RINEX 2/3 GPS navigation file."""
 
     def __init__(self, epoch_gps_s: float, source: str = "nominal-24"):
@@ -118,8 +177,11 @@ class Constellation:
         self.source = source
         self._records: dict[int, list[Ephemeris]] = {}
         self._keplerian = True  # rereference() is exact (no harmonic terms)
-        if source in ("nominal-24", "nominal", ""):
-            refs = nominal_reference_ephemerides()
+        if source in ("nominal-24", "nominal", "", "seed-appendix-a"):
+            if source == "seed-appendix-a":
+                refs = seed_sky_ephemerides(self.epoch_gps_s)
+            else:
+                refs = nominal_reference_ephemerides()
             # clocks referred to the scenario epoch (keeps af0 bounded whatever the date)
             ep = GPSTime.from_seconds(self.epoch_gps_s)
             refs = [replace(rereference(e, ep.week, _toe_for(ep.tow_s)),

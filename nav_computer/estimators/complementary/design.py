@@ -31,6 +31,7 @@ import numpy as np
 import scipy.linalg
 
 from archytas.frames import C_MPS
+from archytas.gnss.seed_sky import SEED_LOS_ROWS, seed_los_rows  # noqa: F401  (Appendix A, re-exported)
 
 N_STATES = 11
 IDX_BIAS = slice(0, 3)
@@ -39,31 +40,8 @@ IDX_DRIFT = 4
 IDX_VEL = slice(5, 8)
 IDX_POS = slice(8, 11)
 
-# Appendix A line-of-sight rows (d range / d position) of the seed's six satellites.  The third
-# row as printed (0.15274, -0.54389, -0.98683) is not a unit vector (norm 1.137) while the other
-# five are unit to 5 digits; it is an OCR/typesetting casualty.  SEED_LOS_ROWS keeps it as printed;
-# seed_los_rows(normalised=True) renormalises its z component (see tests for which reproduces
-# Table 4.1).
-SEED_LOS_ROWS = np.array(
-    [
-        [0.86203, 0.14603, -0.48541],
-        [0.53793, -0.29281, -0.79051],
-        [0.15274, -0.54389, -0.98683],
-        [-0.34384, -0.12182, -0.93095],
-        [-0.56140, 0.44964, -0.69477],
-        [0.25146, 0.57295, -0.78008],
-    ]
-)
 SEED_C_MPS = 3.0e8  # Appendix A writes 3 x 10^8
 SEED_TABLE_4_1_RADPS = (3.10, 3.15, 3.00, 3.15, 3.10, 3.125)
-
-
-def seed_los_rows(normalised: bool = True) -> np.ndarray:
-    rows = SEED_LOS_ROWS.copy()
-    if normalised:
-        x, y = rows[2, 0], rows[2, 1]
-        rows[2, 2] = -np.sqrt(1.0 - x * x - y * y)
-    return rows
 
 
 @dataclass(frozen=True)
