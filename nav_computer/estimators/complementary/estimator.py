@@ -30,8 +30,14 @@ How it runs (the seed's continuous design made discrete, seed V.A):
 - Reported accuracy: the design's Rw/Rv are tuning values, not physical, so the covariance comes
   from the *fixed-gain* error recursion at epochs, e+ = (Phi_A(T) - S(T) C) e + w - S(T) v with
   S(T) the closed loop's response to a held dz over the interval, fed with physical noise (the
-  observation sigmas; u-error and bias-walk PSDs of the config); between epochs and while coasting
-  the open-loop growth Phi_A P Phi_A' + Qd is reported (a bound: the filter only reduces it).
+  observation sigmas; u-error and bias-walk PSDs of the config), between epochs the same at the
+  elapsed time (the ZOH loop corrects all through the interval), and the open-loop growth
+  Phi_A P Phi_A' + Qd while coasting or after a discrete-gain update.  Two of them: the gates'
+  and NIS's with each pseudorange's whole sigma, and the output's with its white part only, to
+  which the consider covariance of the time-correlated part is added
+  (``geometry.consider_position_cov``).  The filter's time constant is under a second, so it
+  averages nothing down: with the whole sigma in its recursion as well, the correlated part was
+  counted twice (approach, 20 seeds: ANEES 1.88, below its 95 % bound of 2.02).
 """
 
 from __future__ import annotations
@@ -73,6 +79,7 @@ class _Design:
     k_discrete: np.ndarray | None = None  # set when the ZOH loop is not stable at this interval
     zoh_radius: float = 0.0
     zoh_by_dt: dict = field(default_factory=dict)  # step length (0.1 us) -> (phi, gamma)
+    held_by_tau: dict = field(default_factory=dict)  # time since the epoch (0.1 ms) -> S(tau)
 
 
 def open_loop_phi_qd(tau: float, q_bias: float, q_acc: float, q_clk: float, q_drift: float):
@@ -141,10 +148,12 @@ class ComplementaryEstimator:
         self._initialised = False
         self._t_s: float | None = None
         self._imu_dt_s = 0.005
-        self._p = np.eye(cd.N_STATES)  # physical covariance at the last epoch
+        self._p = np.eye(cd.N_STATES)  # physical covariance at the last epoch (gates, NIS)
+        self._p_out = np.eye(cd.N_STATES)  # the same with the white ranging noise only (output)
         self._p_t_s: float | None = None
         self._last_epoch_fused_t_s: float | None = None
-        self._prev: tuple[_Design, np.ndarray, np.ndarray] | None = None  # design, C, R of last fuse
+        # design, C, R and R's white part of the last fuse
+        self._prev: tuple[_Design, np.ndarray, np.ndarray, np.ndarray] | None = None
         q_acc = config.comp_accel_error_psd_m2ps3 if config.use_accelerometers else 1.0
         self._q = (config.comp_accel_bias_rw_m2ps5, q_acc, C_MPS**2 * config.clock_s1_s,
                    C_MPS**2 * config.clock_s2_per_s)
@@ -296,7 +305,10 @@ class ComplementaryEstimator:
         self._active = d
         c_sub = c_all[used]
         r_sub = np.diag(sub.sigma_m**2)
-        self._advance_covariance(t, d, c_sub, r_sub)
+        # the output's recursion takes the white part only: the correlated part is the consider
+        # covariance added to the output (below), which a filter this fast does not average down
+        white = sub.sigma_m**2 - (0.0 if sub.sigma_corr_m is None else sub.sigma_corr_m**2)
+        self._advance_covariance(t, d, c_sub, r_sub, np.diag(np.maximum(white, 0.0)))
         self._dz = dz[used]
         if d.k_discrete is not None:  # seed V.A discrete gain, applied at the epoch
             self._x += d.k_discrete @ self._dz
@@ -351,9 +363,10 @@ class ComplementaryEstimator:
             return False
         k = cd.IDX_CLK
         self._x[k] += float(jump.dx[3])
-        self._p[k, :] = 0.0
-        self._p[:, k] = 0.0
-        self._p[k, k] = 2.0 * float(jump.fix_cov[3, 3])
+        for p in (self._p, self._p_out):
+            p[k, :] = 0.0
+            p[:, k] = 0.0
+            p[k, k] = 2.0 * float(jump.fix_cov[3, 3])
         return True
 
     def _start(self, fix) -> None:
@@ -370,6 +383,7 @@ class ComplementaryEstimator:
         p[np.ix_(blk, blk)] = fix.pos_clock_cov
         p[cd.IDX_DRIFT, cd.IDX_DRIFT] = fix.drift_var
         self._p = p
+        self._p_out = p.copy()
         self._p_t_s = fix.t_s
         self._prev = None
         self._initialised = True
@@ -420,41 +434,77 @@ class ComplementaryEstimator:
         return d
 
     # ---------------------------------------------------------------- reported covariance
-    def _advance_covariance(self, t: float, d: _Design, c: np.ndarray, r: np.ndarray) -> None:
-        """P at epoch t from P at the previous epoch: fixed-gain recursion (module doc)."""
-        if d.k_discrete is not None:
-            p_prior = self._covariance_at(t)
-            ikc = np.eye(cd.N_STATES) - d.k_discrete @ c
-            self._p = ikc @ p_prior @ ikc.T + d.k_discrete @ r @ d.k_discrete.T
-        elif self._prev is None or self._p_t_s is None or self._prev[0].k_discrete is not None:
-            self._p = self._covariance_at(t)
-        else:
-            pd, pc, pr = self._prev
-            tau = max(t - self._p_t_s, 1e-6)
-            phi_a, qd = open_loop_phi_qd(tau, *self._q)
-            hold = 1.5 * self.control.epoch_interval_s
-            s = cd.zoh_closed_loop(pd.design.a_cl, pd.design.h, min(tau, hold))[1]
-            if tau > hold:  # the correction stopped at the hold limit, then open loop
-                phi_rest, _ = open_loop_phi_qd(tau - hold, *self._q)
-                s = phi_rest @ s
-            m = phi_a - s @ pc
-            self._p = m @ self._p @ m.T + qd + s @ pr @ s.T
+    def _advance_covariance(self, t: float, d: _Design, c: np.ndarray, r: np.ndarray,
+                            r_white: np.ndarray) -> None:
+        """P at epoch t from P at the previous epoch: fixed-gain recursion (module doc), for the
+        gates' covariance (R) and the output's (R's white part)."""
+        self._p = self._advanced(t, d, c, r, out=False)
+        self._p_out = self._advanced(t, d, c, r_white, out=True)
         self._p_t_s = t
-        self._prev = (d, c, r)
+        self._prev = (d, c, r, r_white)
 
-    def _covariance_at(self, t: float) -> np.ndarray:
+    def _advanced(self, t: float, d: _Design, c: np.ndarray, r: np.ndarray,
+                  out: bool) -> np.ndarray:
+        p0 = self._p_out if out else self._p
+        if d.k_discrete is not None:
+            p_prior = self._covariance_at(t, out)
+            ikc = np.eye(cd.N_STATES) - d.k_discrete @ c
+            return ikc @ p_prior @ ikc.T + d.k_discrete @ r @ d.k_discrete.T
+        if self._prev is None or self._p_t_s is None or self._prev[0].k_discrete is not None:
+            return self._covariance_at(t, out)
+        pd, pc = self._prev[0], self._prev[1]
+        pr = self._prev[3] if out else self._prev[2]
+        tau = max(t - self._p_t_s, 1e-6)
+        phi_a, qd = open_loop_phi_qd(tau, *self._q)
+        hold = 1.5 * self.control.epoch_interval_s
+        s = self._held_response(pd, min(tau, hold))
+        if tau > hold:  # the correction stopped at the hold limit, then open loop
+            phi_rest, _ = open_loop_phi_qd(tau - hold, *self._q)
+            s = phi_rest @ s
+        m = phi_a - s @ pc
+        return m @ p0 @ m.T + qd + s @ pr @ s.T
+
+    def _covariance_at(self, t: float, out: bool = False) -> np.ndarray:
+        """P at t after the last epoch (``out``: the output's, else the gates').  ZOH form while
+        the held dz still acts (1.5 epoch intervals): the same fixed-gain recursion as at the
+        next epoch, at the elapsed time (the loop corrects all through the interval; at tau = T
+        it is the next epoch's prior).  Otherwise (discrete gain: the correction was applied at
+        the epoch; coasting) the open loop, which is then exact."""
+        p0 = self._p_out if out else self._p
         tau = 0.0 if self._p_t_s is None else max(t - self._p_t_s, 0.0)
         if tau == 0.0:
-            return self._p
+            return p0
         phi, qd = open_loop_phi_qd(tau, *self._q)
-        return phi @ self._p @ phi.T + qd
+        prev = self._prev
+        if self._gz is None or prev is None or prev[0].k_discrete is not None:
+            return phi @ p0 @ phi.T + qd
+        d, c = prev[0], prev[1]
+        r = prev[3] if out else prev[2]
+        hold = 1.5 * self.control.epoch_interval_s
+        s = self._held_response(d, min(tau, hold))
+        if tau > hold:  # the correction stopped at the hold limit, then open loop
+            s = open_loop_phi_qd(tau - hold, *self._q)[0] @ s
+        m = phi - s @ c
+        return m @ p0 @ m.T + qd + s @ r @ s.T
+
+    @staticmethod
+    def _held_response(d: _Design, tau: float) -> np.ndarray:
+        """S(tau): the closed loop's state after tau on a held unit dz (eq. 4.3's ZOH Gamma),
+        cached per design at 0.1 ms (the output times repeat from one interval to the next)."""
+        key = round(tau * 1e4)
+        hit = d.held_by_tau.get(key)
+        if hit is None:
+            if len(d.held_by_tau) > 1024:
+                d.held_by_tau.clear()
+            hit = d.held_by_tau[key] = cd.zoh_closed_loop(d.design.a_cl, d.design.h, tau)[1]
+        return hit
 
     # ---------------------------------------------------------------- output
     def solution(self) -> NavSolution:
         t = self._t_s if self._t_s is not None else 0.0
         xe = self._x + self._dx
         ang = self.ins.angles
-        p = self._covariance_at(t) * self.control.consistency.covariance_scale()
+        p = self._covariance_at(t, out=True) * self.control.consistency.covariance_scale()
         flags = self.control.flags(t, self._initialised)
         c = np.array(dcm_body_to_enu(ang.roll_rad, ang.pitch_rad, ang.yaw_rad))
         lever = np.asarray(self.cfg.lever_arm_body_m, dtype=float)
