@@ -122,9 +122,11 @@ def _summary(c: dict) -> dict:
                      "samples": sum(i[ax]["samples"] for i in integ)}
                 for ax in ("horizontal", "vertical") if all(ax in i for i in integ)}
             s["operation"] = integ[0].get("operation")
-            s["pl_median_m"] = {k: statistics.median(i[k] for i in integ if i.get(k) is not None)
-                                for k in ("hpl_median_m", "vpl_median_m") if any(
-                                    i.get(k) is not None for i in integ)}
+            # a run's median PL per axis (integrity_summary's pl_median_m), median over runs
+            s["pl_median_m"] = {
+                f"{k}_median_m": statistics.median(i[ax]["pl_median_m"] for i in integ)
+                for k, ax in (("hpl", "horizontal"), ("vpl", "vertical"))
+                if all(i.get(ax, {}).get("pl_median_m") is not None for i in integ)}
         out[n] = s
     out["_alarms"] = {r["seed"]: r["alarms"] for r in c["per_run"] if r["alarms"]}
     out["_availability_alarms"] = {r["seed"]: len(r["availability_alarms"])
