@@ -407,9 +407,13 @@ CATALOGUE: dict[str, KindSpec] = {k.kind: k for k in (
              "Rufino et al. 1998), on Zenoh a publisher's retransmission the subscriber had "
              "already received; the receivers must not take it twice",
              "CAN link shim / Zenoh link shim"),
-    KindSpec("reordering", "can", ("can_bus",),
+    KindSpec("reordering", "device", ("can_bus", "gps_receiver", "reference_station", "dgps_link"),
              (_PROB, _i("depth", 1, "frames a held frame waits behind", 1, 64)),
-             "a frame overtaken by the next depth frames", "FaultyCanSender"),
+             "a frame overtaken by the next depth frames: on CAN a transmitter's frame queued "
+             "behind later ones (a priority inversion in its controller), on Zenoh a sample "
+             "delivered after later ones (a best-effort or multi-path route: zenoh keeps order "
+             "per publisher only on one reliable link); the receivers must not fuse an epoch "
+             "out of time order", "FaultyCanSender / Zenoh link shim"),
     KindSpec("bus_off", "can", ("can_bus",), (), "the IMU's controller bus-off: silence",
              "FaultyCanSender"),
     KindSpec("babbling", "can", ("can_bus",),

@@ -13,8 +13,9 @@ Kinds applied (contracts.faults): ``off``, ``garbage`` (frame replaced by random
 length), ``slow``, ``delayed``, ``intermittent`` on the device targets; ``corrections_stale``
 (= off), ``corrections_delayed`` (= delayed), ``corrections_corrupt`` (bit flips: the UBX
 checksum / RTCM CRC-24Q then fails) and ``slow``/``delayed``/``intermittent`` on ``dgps_link``;
-``duplication`` (the frame published again right after it) on the device and ``dgps_link``
-targets; ``partition`` (target zenoh, ``node`` = this board's node) drops everything.  The
+``duplication`` (the frame published again right after it) and ``reordering`` (a frame held
+until the next ``depth`` frames have gone out) on the device and ``dgps_link`` targets;
+``partition`` (target zenoh, ``node`` = this board's node) drops everything.  The
 other GNSS kinds are signal faults applied inside the emulator (archytas.faults.gnss_effects).
 """
 
@@ -48,13 +49,15 @@ class FaultyPublisher:
         self._slow_index: dict[str, int] = {}
         self._fifo_s = float("-inf")
         self._dup_t: float | None = None  # sim s of the put under way while duplication is on
+        self._reorder_t: float | None = None  # the same while reordering is on
+        self._overtaken: list[list] = []  # [frames still to overtake it, payload], held
 
     def _active(self, kind: str, t: float) -> list:
         return [f for f in self.board.active(kind, t) if f.target in self.targets]
 
     def put(self, payload: bytes, t_s: float) -> None:
         self.stats["offered"] += 1
-        self._dup_t = t_s if self.board.active("duplication", t_s) else None
+        self._link_time(t_s)
         self._release(t_s)
         if self.board.partitioned(t_s):
             self.stats["dropped_partition"] += 1
@@ -93,18 +96,44 @@ class FaultyPublisher:
         self._out(data)
 
     def tick(self, t_s: float) -> None:
-        self._dup_t = t_s if self.board.active("duplication", t_s) else None
+        self._link_time(t_s)
         self._release(t_s)
 
     def flush(self) -> None:
         while self._held:
             self._out(heapq.heappop(self._held)[2])
+        for _, data in self._overtaken:  # nothing left to overtake them
+            self._publish(data)
+        self._overtaken.clear()
+
+    def _link_time(self, t_s: float) -> None:
+        self._dup_t = t_s if self.board.active("duplication", t_s) else None
+        self._reorder_t = t_s if self.board.active("reordering", t_s) else None
 
     @property
     def held(self) -> int:
-        return len(self._held)
+        return len(self._held) + len(self._overtaken)
 
     def _out(self, data: bytes) -> None:
+        """A frame leaves the link's queue: held back by ``reordering``, else published; each
+        frame published overtakes the held ones, which go out once ``depth`` have."""
+        if self._reorder_t is not None:
+            for f in self._active("reordering", self._reorder_t):
+                if (self.rng.random() < f.params["probability"]
+                        and len(self._overtaken) < self.max_held):
+                    self._overtaken.append([int(f.params["depth"]), data])
+                    self.stats["reordered"] += 1
+                    return
+        self._publish(data)
+        if self._overtaken:
+            for h in self._overtaken:
+                h[0] -= 1
+            due = [h for h in self._overtaken if h[0] <= 0]
+            self._overtaken = [h for h in self._overtaken if h[0] > 0]
+            for _, held in due:
+                self._publish(held)
+
+    def _publish(self, data: bytes) -> None:
         self.publisher.put(data)
         self.stats["sent"] += 1
         if self._dup_t is not None:
