@@ -96,6 +96,7 @@ class Bench:
         self.sc = sc
         self.gcs = gcs
         self.run_dir = run_dir
+        self.sim_t_s = 0.0  # the bench's sim time as the supervisor last read it (process faults)
         self.zenoh_port = zenoh_port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.zenoh_port}"
         self.can_channel = can_channel or f"239.74.67.1:{free_port(socket.SOCK_DGRAM)}"
@@ -134,10 +135,24 @@ class Bench:
             self.acl_path = write_router_acl(run_dir / "zenoh", self.creds)
 
     def login(self, node: str) -> tuple[str | None, str | None]:
-        """(user, password) a process logs in to the router with (None when ACL is off)."""
+        """(user, password) a process logs in to the router with (None when ACL is off); a
+        wrong password while a ``bad_credentials`` fault on it is active at ``sim_t_s``."""
         if node in self.creds:
+            if self._bad_login(node):
+                import secrets
+
+                return node, "wrong-" + secrets.token_hex(8)
             return node, self.creds[node]
         return None, None
+
+    def _bad_login(self, node: str) -> bool:
+        t = self.sim_t_s
+        for f in self.sc.faults:
+            if f.type == "bad_credentials" and f.target == node:
+                start = f.start_s or 0.0
+                if start <= t and (f.duration_s <= 0 or t < start + f.duration_s):
+                    return True
+        return False
 
     def env(self, node: str | None = None) -> dict[str, str]:
         env = dict(os.environ)
@@ -406,6 +421,7 @@ class ProcessFaults:
 
     def poll(self, sim_t_s: float) -> None:
         now = time.monotonic()
+        self.bench.sim_t_s = sim_t_s  # a restart inside a bad_credentials window logs in wrong
         while self.pending and (self.pending[0].start_s or 0.0) <= sim_t_s:
             f = self.pending.pop(0)
             name = "router" if f.kind == "router_restart" else f.target

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import math
 import os
 import time
 
@@ -18,6 +19,11 @@ import zenoh
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 ENV_ENDPOINT = "ARCHYTAS_ZENOH"
 RECONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}
+# a node's login: attempts of LOGIN_ATTEMPT_S until ARCHYTAS_ZENOH_LOGIN_S (compose starts services
+# in any order, the router may come seconds later); then a clear error, never a silent hang
+ENV_LOGIN_S = "ARCHYTAS_ZENOH_LOGIN_S"
+LOGIN_BUDGET_S = 30.0
+LOGIN_ATTEMPT_S = 2.0
 
 
 def endpoint_from_env(flag: str | None = None) -> str:
@@ -99,19 +105,66 @@ def router_config(endpoint: str, extra: dict | None = None) -> zenoh.Config:
 def open_client(endpoint: str | None = None, user: str | None = None,
                 password: str | None = None, retries: int = 100,
                 connect_timeout_s: float | None = None) -> zenoh.Session:
-    """Open a client session, retrying while the router is not yet up (compose order).
-    With ``connect_timeout_s`` each attempt gives up after that long (see ``client_config``)."""
+    """Open a client session.  A node (``connect_timeout_s`` None) tries for ``login_budget_s()``
+    (the router may not be up yet: compose order), each attempt bounded, then raises
+    ConnectionError saying whether nothing listened or the router did not accept the login
+    (zenoh reports both as a timeout; a TCP probe tells them apart).  With ``connect_timeout_s``
+    (a command-line tool) ``retries`` attempts of that long."""
     ep = endpoint_from_env(endpoint)
     user = user if user is not None else os.environ.get("ARCHYTAS_ZENOH_USER")
     password = password if password is not None else os.environ.get("ARCHYTAS_ZENOH_PASSWORD")
     last: Exception | None = None
-    for _ in range(retries if connect_timeout_s is None else 1):
+    if connect_timeout_s is not None:
+        for _ in range(max(1, retries)):
+            try:
+                return zenoh.open(client_config(ep, user, password, connect_timeout_s))
+            except zenoh.ZError as exc:
+                last = exc
+                time.sleep(0.1)
+        raise ConnectionError(f"cannot reach the zenoh router at {ep}: {last}")
+    budget = login_budget_s()
+    deadline = time.monotonic() + budget
+    while True:
+        attempt = max(0.2, min(LOGIN_ATTEMPT_S, deadline - time.monotonic()))
         try:
-            return zenoh.open(client_config(ep, user, password, connect_timeout_s))
-        except zenoh.ZError as exc:  # router not listening yet
+            return zenoh.open(client_config(ep, user, password, attempt))
+        except zenoh.ZError as exc:
             last = exc
-            time.sleep(0.1)
-    raise ConnectionError(f"cannot reach the zenoh router at {ep}: {last}")
+        if time.monotonic() >= deadline:
+            break
+        time.sleep(0.1)
+    raise ConnectionError(login_failure(ep, user, budget, last))
+
+
+def login_budget_s() -> float:
+    raw = os.environ.get(ENV_LOGIN_S)
+    try:
+        v = float(raw) if raw else LOGIN_BUDGET_S
+    except ValueError:
+        raise ValueError(f"{ENV_LOGIN_S}={raw!r} must be seconds (a number)") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{ENV_LOGIN_S}={raw!r} must be seconds > 0")
+    return v
+
+
+def login_failure(ep: str, user: str | None, budget_s: float, last: Exception | None) -> str:
+    """Why a node could not open its session: nothing listening, or a listening router that did
+    not accept this login (a wrong or missing password under the bench's access control)."""
+    import socket
+
+    host, _, port = ep.partition("/")[2].rpartition(":")
+    listening = False
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=1.0):
+            listening = True
+    except (OSError, ValueError):
+        pass
+    who = f"user {user!r}" if user else "no user (ARCHYTAS_ZENOH_USER unset)"
+    if listening:
+        return (f"the zenoh router at {ep} is listening but did not accept this session within "
+                f"{budget_s:g} s: login refused for {who}? (ARCHYTAS_ZENOH_USER / "
+                "ARCHYTAS_ZENOH_PASSWORD; a bench's logins are in RUN/zenoh/users.txt)")
+    return f"nothing listens at {ep} (zenoh router) within {budget_s:g} s: {last}"
 
 
 def reliable_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:

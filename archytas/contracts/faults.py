@@ -434,6 +434,11 @@ CATALOGUE: dict[str, KindSpec] = {k.kind: k for k in (
               _f("restart_after_s", 1.0, "restart delay, wall s; -1 = stays dead", -1.0, 600.0)),
              "process killed (and restarted: warm start from the wires alone)",
              "launcher supervisor"),
+    KindSpec("bad_credentials", "process", PROCESS_TARGETS, (),
+             "the process logs in to the Zenoh router with a wrong password at every (re)start "
+             "inside the fault's window (a rotated or mistyped secret); the router's access "
+             "control refuses it and the node must fail with that reason, not hang",
+             "launcher (the child's ARCHYTAS_ZENOH_PASSWORD)"),
 )}
 
 KINDS = tuple(CATALOGUE)

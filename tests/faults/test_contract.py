@@ -34,7 +34,8 @@ def test_catalogue_covers_issue_7():
                    "corrections_delayed", "corrections_corrupt", "wrong_station_position",
                    "accel_bias_step", "gyro_bias_step", "stuck_axis", "spikes", "noise_increase",
                    "scale_error", "frame_loss", "corruption", "jitter", "reordering", "bus_off",
-                   "babbling", "counter_reset", "partition", "router_restart", "process_kill"]
+                   "babbling", "counter_reset", "partition", "router_restart", "process_kill",
+                   "bad_credentials"]
     assert sorted(issue_kinds) == sorted(F.KINDS)
     for k in F.CATALOGUE.values():
         assert set(k.targets) <= set(F.TARGETS), k.kind
