@@ -8,9 +8,10 @@ constellation to aircraft geometry" (its V.B) with six stationary satellites.  A
 that geometry as the six line-of-sight rows of its measurement matrix (d range / d position in the
 tangent plane: x east, y north, z up, at the seed's origin 45 deg N 45 deg E, III.B).  Its DOPs per
 axis are 1.15 / 1.28 / 4.31 (east / north / up): every satellite is between 29 and 69 deg of
-elevation, so the vertical is poorly observed; the nominal 24-slot constellation over the same
-origin gives no six-satellite sky near it on the day (at best 0.78 / 1.50 / 3.38), which is why the
-seed's Table 4.2 sigmas (6.3 / 5.2 / 14.8 m) cannot come from it.
+elevation, so the vertical is poorly observed.  The nominal 24-slot constellation over the same
+origin has nothing near it on the day: at the seed's 13:00 local the closest six of the eight in
+view give 0.85 / 1.82 / 2.78, and over the day (2 min steps) the closest sky with exactly six
+above a 5-25 deg mask gives 0.78 / 1.50 / 3.38 (closest: least squares of the log DOP ratios).
 
 ``constellation.seed_sky_ephemerides`` puts one GPS satellite on each of those lines of sight at a given epoch:
 a circular orbit of the nominal semi-major axis (26 559.7 km, SPS PS 2001 Table 3-1) with the
