@@ -7,15 +7,19 @@ the nav computer's own run on the same wires in order (its epoch counts and its 
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
+from archytas.app.launcher import run
 from archytas.faults import FaultBoard, rng_for
 from archytas.faults.zenoh_link import FaultyPublisher
 from archytas.scenario import Fault, load_scenario
 from ground_station import runio
 from tests.faults.test_links_and_effects import ListPub, _ubx_frame
+from tests.helpers.bench_faults import _errors, _scenario
 from tests.helpers.nav_wiresim import WireSim, run_nav, scenario
 
 
@@ -118,3 +122,28 @@ def test_given_reordered_gnss_wires_when_the_ekf_runs_then_no_epoch_is_fused_out
     sig = np.column_stack([a[k][:n] for k in ("sig_e_m", "sig_n_m", "sig_u_m")])
     live = np.isfinite(d).all(axis=1) & np.isfinite(sig).all(axis=1)
     assert live.sum() > 400 and (np.abs(d[live]) <= 3.0 * sig[live]).all()
+
+
+@pytest.mark.integration
+@pytest.mark.bench
+def test_bench_reordered_rover_wire_no_epoch_fused_out_of_order(tmp_path):
+    # GIVEN the approach (40 s) whose rover wire reorders 30 % of its frames, each held behind
+    # the next six (more than one epoch's messages: RAWX, CLOCK, SAT, PVT), from 15 s for 15 s
+    scen = _scenario(tmp_path, "reorder", 40.0,
+                     [Fault("gps_receiver", "reordering", 15.0, 15.0,
+                            {"probability": 0.3, "depth": 6})])
+    run_dir = tmp_path / "run"
+    # WHEN the whole bench runs
+    run(str(scen), run_dir, progress=False, evaluate=False)
+    rover = json.loads((run_dir / "reports" / "gps_receiver.json").read_text())
+    nav = json.loads((run_dir / "reports" / "nav_computer.json").read_text())
+    # THEN the shim reordered frames, every rover epoch the nav computer did not fuse arrived
+    # behind its horizon (counted late), none was fused out of order or twice
+    late = nav["horizon"]["late"].get("rover", 0)
+    missing = rover["epochs"] - nav["fusions"]["rover_epochs"]
+    assert rover["link"]["reordered"] >= 5
+    assert 1 <= missing <= late, (missing, late)
+    # AND the solution stays inside its 3-sigma horizontal radius (+ 1 m) through the fault
+    t, err, s3, _ = _errors(run_dir)
+    w = (t >= 15.0) & (t < 35.0)
+    assert w.sum() > 100 and np.all(err[w] <= s3[w] + 1.0)
