@@ -14,6 +14,7 @@ import datetime as _dt
 import importlib.util
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -38,6 +39,10 @@ from archytas.topology import NODES, NodeSpec
 REPO_ROOT = Path(__file__).resolve().parents[2]
 _LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
 PR_SET_PDEATHSIG = 1
+
+
+# below this much free space in the run folder a node's failure is put down to a full disk
+DISK_LOW_BYTES = 64 * 1024
 
 
 class NodeFailed(RuntimeError):
@@ -272,9 +277,21 @@ class Bench:
                 continue
             if rc is not None and (rc != 0 or not allow_exit):
                 raise NodeFailed(
-                    f"node '{c.spec.name}' exited with code {rc}; last lines of "
-                    f"{c.log_path}:\n{c.tail()}"
+                    f"node '{c.spec.name}' exited with code {rc}{self._disk_note()}; last lines "
+                    f"of {c.log_path}:\n{c.tail()}"
                 )
+
+    def _disk_note(self) -> str:
+        """A full run folder says so: the node's own log and report are on it, so its reason
+        (a write refused with ENOSPC) may be nowhere else."""
+        try:
+            free = shutil.disk_usage(self.run_dir).free
+        except OSError:
+            return ""
+        if free >= DISK_LOW_BYTES:
+            return ""
+        return (f" (the run folder's file system is full: {free} bytes free on {self.run_dir};"
+                " its writes fail with ENOSPC)")
 
     def stop(self, grace_s: float = 3.0) -> None:
         """Terminate every child we started (by PID / its own process group)."""
