@@ -8,41 +8,26 @@ login budget (archytas.bus.zenoh_bus.LOGIN_BUDGET_S / ARCHYTAS_ZENOH_LOGIN_S).""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pytest
 
 from archytas.app.launcher import NodeFailed, free_port, run
-from archytas.bus import acl
 from archytas.bus.zenoh_bus import ENV_LOGIN_S, open_client
 from archytas.scenario import Fault
-from tests.faults.test_injector_login import _wait_port
+from tests.faults.test_injector_login import acl_bench  # noqa: F401 -- a fixture
 from tests.helpers.bench_faults import _scenario
 
-REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.integration
 BUDGET_S = 3.0
 
 
 @pytest.fixture
-def acl_router(tmp_path, monkeypatch):
+def acl_router(acl_bench, monkeypatch):  # noqa: F811 -- the imported fixture
+    """test_injector_login's router with the bench's access control, a 3 s login budget."""
     monkeypatch.setenv(ENV_LOGIN_S, str(BUDGET_S))
-    creds = acl.make_credentials()
-    acl_path = acl.write_router_acl(tmp_path / "run" / "zenoh", creds)
-    port = free_port()
-    ep = f"tcp/127.0.0.1:{port}"
-    router = subprocess.Popen(  # noqa: S603 -- our own router module
-        [sys.executable, "-m", "archytas.bus.router", "--listen", ep, "--acl", str(acl_path)],
-        cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        _wait_port(port)
-        yield ep, creds
-    finally:
-        router.terminate()
-        router.wait(10)
+    ep, _run, creds = acl_bench
+    return ep, creds
 
 
 def test_a_refused_login_fails_within_the_budget_with_its_reason(acl_router):

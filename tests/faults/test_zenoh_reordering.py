@@ -23,20 +23,26 @@ from tests.helpers.bench_faults import _errors, _scenario
 from tests.helpers.nav_wiresim import WireSim, run_nav, scenario
 
 
-def test_given_reordering_when_published_then_each_held_frame_follows_the_next_depth():
-    # GIVEN reordering with probability 1 and depth 2 on the rover's wire from t = 2 s for 3 s
-    sc = replace(load_scenario("half-doublet"),
-                 faults=(Fault("gps_receiver", "reordering", 2.0, 3.0,
-                               {"probability": 1.0, "depth": 2}),))
+def _rover_publishes(fault: Fault, n: int):
+    """The rover's link shim under ``fault``, one UBX frame a second for n s: (frames, the
+    publisher that received them, the shim, frames it still held before the final flush)."""
+    sc = replace(load_scenario("half-doublet"), faults=(fault,))
     pub = ListPub()
     fp = FaultyPublisher(pub, FaultBoard("gps_receiver", sc), rng_for(1, "gps_receiver", "ubx"),
                          targets=("gps_receiver",))
-    # WHEN one frame a second is published for 8 s
-    frames = [_ubx_frame(k) for k in range(8)]
+    frames = [_ubx_frame(k) for k in range(n)]
     for k, f in enumerate(frames):
         fp.put(f, float(k))
-    held_at_end = fp.held
+    held = fp.held
     fp.flush()
+    return frames, pub, fp, held
+
+
+def test_given_reordering_when_published_then_each_held_frame_follows_the_next_depth():
+    # GIVEN reordering with probability 1 and depth 2 on the rover's wire from t = 2 s for 3 s
+    fault = Fault("gps_receiver", "reordering", 2.0, 3.0, {"probability": 1.0, "depth": 2})
+    # WHEN one frame a second is published for 8 s
+    frames, pub, fp, held_at_end = _rover_publishes(fault, 8)
     # THEN the frames of 2, 3 and 4 s are held (none of them overtakes another) and go out once
     # two later frames have (5 and 6 s), in their own order; nothing lost, nothing doubled
     assert pub.sent == [frames[i] for i in (0, 1, 5, 6, 2, 3, 4, 7)]
@@ -45,15 +51,8 @@ def test_given_reordering_when_published_then_each_held_frame_follows_the_next_d
 
 def test_given_reordering_outside_its_window_or_on_another_target_then_nothing_moves():
     # GIVEN the same fault on the station's link; WHEN the rover publishes; THEN in order
-    sc = replace(load_scenario("half-doublet"),
-                 faults=(Fault("dgps_link", "reordering", 0.0, 10.0,
-                               {"probability": 1.0, "depth": 3}),))
-    pub = ListPub()
-    fp = FaultyPublisher(pub, FaultBoard("gps_receiver", sc), rng_for(1, "gps_receiver", "ubx"),
-                         targets=("gps_receiver",))
-    frames = [_ubx_frame(k) for k in range(5)]
-    for k, f in enumerate(frames):
-        fp.put(f, float(k))
+    fault = Fault("dgps_link", "reordering", 0.0, 10.0, {"probability": 1.0, "depth": 3})
+    frames, pub, fp, _ = _rover_publishes(fault, 5)
     assert pub.sent == frames and fp.stats["reordered"] == 0
 
 

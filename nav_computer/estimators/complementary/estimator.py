@@ -452,17 +452,7 @@ class ComplementaryEstimator:
             return ikc @ p_prior @ ikc.T + d.k_discrete @ r @ d.k_discrete.T
         if self._prev is None or self._p_t_s is None or self._prev[0].k_discrete is not None:
             return self._covariance_at(t, out)
-        pd, pc = self._prev[0], self._prev[1]
-        pr = self._prev[3] if out else self._prev[2]
-        tau = max(t - self._p_t_s, 1e-6)
-        phi_a, qd = open_loop_phi_qd(tau, *self._q)
-        hold = 1.5 * self.control.epoch_interval_s
-        s = self._held_response(pd, min(tau, hold))
-        if tau > hold:  # the correction stopped at the hold limit, then open loop
-            phi_rest, _ = open_loop_phi_qd(tau - hold, *self._q)
-            s = phi_rest @ s
-        m = phi_a - s @ pc
-        return m @ p0 @ m.T + qd + s @ pr @ s.T
+        return self._held_dz_covariance(p0, max(t - self._p_t_s, 1e-6), self._prev, out)
 
     def _covariance_at(self, t: float, out: bool = False) -> np.ndarray:
         """P at t after the last epoch (``out``: the output's, else the gates').  ZOH form while
@@ -474,12 +464,19 @@ class ComplementaryEstimator:
         tau = 0.0 if self._p_t_s is None else max(t - self._p_t_s, 0.0)
         if tau == 0.0:
             return p0
-        phi, qd = open_loop_phi_qd(tau, *self._q)
         prev = self._prev
         if self._gz is None or prev is None or prev[0].k_discrete is not None:
+            phi, qd = open_loop_phi_qd(tau, *self._q)
             return phi @ p0 @ phi.T + qd
+        return self._held_dz_covariance(p0, tau, prev, out)
+
+    def _held_dz_covariance(self, p0: np.ndarray, tau: float, prev, out: bool) -> np.ndarray:
+        """The fixed-gain recursion over tau on the dz held since the epoch of ``prev`` (design,
+        C, R, R's white part): (Phi_A - S C) P (Phi_A - S C)' + Qd + S R S', S = S(tau) up to
+        the hold limit (1.5 epoch intervals), then carried by the open loop."""
         d, c = prev[0], prev[1]
         r = prev[3] if out else prev[2]
+        phi, qd = open_loop_phi_qd(tau, *self._q)
         hold = 1.5 * self.control.epoch_interval_s
         s = self._held_response(d, min(tau, hold))
         if tau > hold:  # the correction stopped at the hold limit, then open loop
